@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 run: install
-	$(BIN)/shotcrete config check
+	$(BIN)/shotcrete serve
 
 test: install
 	$(BIN)/python -m pytest -q tests

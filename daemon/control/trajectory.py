@@ -118,5 +118,6 @@ class JointTrajectory:
              ) -> JointTrajectory:
         """A rest-to-rest move taking ``slowdown`` times the least time the joint limits allow
         (at least a second)."""
-        move = cls.through([0.0, 1.0], [q_from, q_to])
+        move = cls.through([0.0, 1.0], np.stack([np.asarray(q_from, dtype=float),
+                                                 np.asarray(q_to, dtype=float)]))
         return move.scaled(max(move.limit_factor(chain) * slowdown, 1.0))

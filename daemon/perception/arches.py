@@ -18,7 +18,14 @@ in, they pull a fit outwards by up to 1.5 cm on arches seen from 6 m. The flange
 binned by station (``station_bin_m``) and angle (``angle_bin_deg``); a window of ``width_m``
 whose points cover at least ``min_coverage`` of the lining's angle bins holds an arch. An arch is
 kept if the design profile (its centre and offset free) fits at least ``min_inliers`` of its points
-within ``inlier_m``: a ring, not a stripe of rock.
+within ``inlier_m``: a ring, not a stripe of rock. Its width along the axis is measured from
+the spread of the flange's points.
+
+Labelling them (:func:`steel_mask`): the kept points of an arch, its flange and its sides, are
+those within ``label_margin_m`` of its station window (the measured width) and between its flange
+and the design line (the beam's outer edge, where it is erected), with the same margin. They are
+steel, not the rock to be sprayed at its own normal: the planner leaves them out of the rock's
+surface (and keeps them as obstacles).
 """
 
 from __future__ import annotations
@@ -45,6 +52,7 @@ class ArchFit:
     delta: float  # the flange's offset from the design line (about minus the section depth)
     used: int  # flange points in the fit
     coverage: float  # share of the lining's angle bins the flange covers
+    width: float = 0.0  # the flange's width along the axis, from its points' spread
 
 
 def find_arches(points: F64, station: F64, angle: F64, radius: F64, line: Centreline,
@@ -95,12 +103,32 @@ def find_arches(points: F64, station: F64, angle: F64, radius: F64, line: Centre
             continue
         ql, qu = lu[:, 0] - fit.centre[0], lu[:, 1] - fit.centre[1]
         res = np.hypot(ql, qu) - design.shape_radius(np.arctan2(qu, ql)) - fit.delta
-        if np.mean(np.abs(res) <= cfg.inlier_m) >= cfg.min_inliers:
-            fits.append((sa, fit, float(coverage[b0:b1].max())))
+        inlier = np.abs(res) <= cfg.inlier_m
+        if np.mean(inlier) >= cfg.min_inliers:
+            # a flange evenly covered over width w spreads 0.9·w between its 5th and 95th
+            # percentiles of station
+            width = float(np.subtract(*np.percentile(s[idx[inlier]], [95.0, 5.0]))) / 0.9
+            fits.append((sa, fit, float(coverage[b0:b1].max()), width))
     if not fits:
         return []
     st = np.array([f[0] for f in fits])
     _, lat, up = line.frame(st)
     foot = line.point(st)
     return [ArchFit(sa, foot[i] + fit.centre[0] * lat[i] + fit.centre[1] * up[i], fit.delta,
-                    fit.used, cov) for i, (sa, fit, cov) in enumerate(fits)]
+                    fit.used, cov, width) for i, (sa, fit, cov, width) in enumerate(fits)]
+
+
+def steel_mask(station: F64, angle: F64, radius: F64, arches: list[ArchFit], line: Centreline,
+               design: DesignProfile, margin: float) -> NDArray[np.bool_]:
+    """Which points (their ``station``, ``angle``, ``radius`` about ``line``) lie on one of
+    ``arches`` (their centres in the frame of ``line``): within ``margin`` of its flange's station
+    window and between its flange and the design line."""
+    out = np.zeros(len(station), dtype=bool)
+    if not arches:
+        return out
+    at = line.coords(np.array([a.centre for a in arches]))[0]
+    off = radius - design.shape_radius(angle)  # offset from the design line
+    for a, s_a in zip(arches, at, strict=True):
+        out |= ((np.abs(station - s_a) <= 0.5 * a.width + margin) & (off >= a.delta - margin)
+                & (off <= margin))
+    return out

@@ -17,7 +17,9 @@ axis) → objects (connected components on a voxel grid with the floor set aside
 removed objects cleared from the floor) → the centreline refitted on the cleaned surface → slices.
 
 :class:`ScanResult` holds, in the base frame: the kept surface ``points`` with inward unit
-``normals`` and ``part`` (0 lining: walls, crown, arches, mesh; 1 floor; 2 face), the points'
+``normals`` and ``part`` (0 lining: walls, crown, arches, mesh; 1 floor; 2 face), ``steel``
+(the lining points on a found steel arch, see daemon/perception/arches.py; None where arches
+were not looked for), the points'
 ``station``/``angle``/``radius`` on ``centreline`` (a :class:`~daemon.perception.centreline.
 Centreline`: ``coords(points)`` and ``point(station, angle, radius)`` parametrise any point),
 ``axis_point``/``axis_direction`` (the centreline at the median station of the lining and its
@@ -37,7 +39,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from daemon.kinematics.geometry import unit
-from daemon.perception.arches import ArchFit, find_arches
+from daemon.perception.arches import ArchFit, find_arches, steel_mask
 from daemon.perception.axis import axis_direction, fit_centreline, straight_axis
 from daemon.perception.centreline import AxisError, Centreline
 from daemon.perception.design import DesignError, DesignProfile
@@ -80,6 +82,7 @@ class ScanResult:
     voxel_class: NDArray[np.int8]
     voxel_of_input: I64
     arches: tuple[ArchFit, ...] = ()  # steel arches found (base frame), marks of the design axis
+    steel: NDArray[np.bool_] | None = None  # kept points on a found arch (flange and sides)
 
     @property
     def station_range(self) -> tuple[float, float]:
@@ -331,6 +334,10 @@ def _process(points: F64, cfg: PerceptionConfig, design: DesignProfile, sensor: 
     outward = ck.vl * np.cos(th_k) + ck.vu * np.sin(th_k)
     flip = np.where(part == PART_FACE, ck.vt > 0, outward > 0)
     normals = np.where(flip[:, None], -n_k, n_k).astype(np.float32)
+    steel = None
+    if cfg.arches.enabled and ax.centreline:
+        steel = (part == PART_LINING) & steel_mask(s_k, th_k, r_k, arches, line, design,
+                                                   cfg.arches.label_margin_m)
     lo_fit, hi_fit = line.station_range
     wall = (part != PART_FACE) & (s_k >= lo_fit) & (s_k <= hi_fit)
     slices = make_slices(s_k[wall], th_k[wall], r_k[wall], line, design, cfg.slices)
@@ -351,5 +358,5 @@ def _process(points: F64, cfg: PerceptionConfig, design: DesignProfile, sensor: 
     return ScanResult(qk + origin, normals, part, s_k, th_k, r_k, base_line,
                       base_line.point(np.array([s_mid]))[0], axis_dir, slices, design, delta,
                       floor_normal, counts, dict(tm.timings), cls, voxel_of_input,
-                      tuple(ArchFit(a.station, a.centre + origin, a.delta, a.used, a.coverage)
-                            for a in arches))
+                      tuple(ArchFit(a.station, a.centre + origin, a.delta, a.used, a.coverage,
+                                    a.width) for a in arches), steel)

@@ -138,6 +138,9 @@ class ArchesConfig(StrictModel):
     min_inliers: float = Field(0.6, gt=0.0, le=1.0, description="share of the points within "
                                "inlier_m of the fitted profile: a ring, not rock")
     min_points: int = Field(100, ge=10, le=1_000_000)
+    label_margin_m: float = Field(0.05, ge=0.0, le=0.5, description="kept points within this of "
+                                  "a found arch (its flange's station window, between its flange "
+                                  "and the design line) are labelled steel (ScanResult.steel)")
 
 
 class FloorConfig(StrictModel):

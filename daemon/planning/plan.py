@@ -228,7 +228,10 @@ def plan_geometry(surface: TargetSurface, cfg: SprayConfig, required: Required |
         raise PlanningError("no target region: nothing in the section needs spraying")
     step("grid")
 
-    spray = spray_points(local_surface, middles, spacing)
+    # the rock to spray: steel arches are left out of its normals and stand-off (they stay
+    # obstacles for the clearance check)
+    rock = local_surface.rock()
+    spray = spray_points(rock, middles, spacing)
     step("slicing")
 
     keep: list[F64 | None] | None = None
@@ -238,7 +241,7 @@ def plan_geometry(surface: TargetSurface, cfg: SprayConfig, required: Required |
                        len(grid.stations) - 1)
         req_wide = maximum_filter(np.nan_to_num(req), size=(2 * width + 1, 1), mode="constant")
         keep = [_keep_intervals(req_wide[r], grid.angles, width) for r in rows]
-    local = LocalSurface(local_surface.points, pc.range_sigma_m, pc.range_neighbours)
+    local = LocalSurface(rock.points, pc.range_sigma_m, pc.range_neighbours)
     path = plan_path(spray, middles, grid, local, pc, spacing, keep)
     if len(path) < 2:
         raise PlanningError("no spray path: the section has too few surface points on the "

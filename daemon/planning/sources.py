@@ -104,9 +104,10 @@ def surface_from_truth(truth: _Truth, stations: tuple[float, float], spacing_m: 
 
 def surface_from_scan(result: ScanResult) -> TargetSurface:
     """The lining of perception's result (walls, crown, arches and mesh; floor and face left out)
-    with its inward normals and centreline. The floor depth is the floor points' median height
-    below the centreline (the design's floor depth if no floor was found); the face station is
-    where the face points start (none if the face was not seen)."""
+    with its inward normals, the points on found steel arches, and the centreline. The floor depth
+    is the floor points' median height below the centreline (the design's floor depth if no floor
+    was found); the face station is where the face points start (none if the face was not
+    seen)."""
     lining = result.part == PART_LINING
     if not lining.any():
         raise PlanningError("the scan has no lining points (walls and crown) to spray")
@@ -116,5 +117,6 @@ def surface_from_scan(result: ScanResult) -> TargetSurface:
     face = result.part == PART_FACE
     face_station = float(np.percentile(result.station[face], 5.0)) if face.any() else None
     boom = float(result.centreline.coords(np.zeros((1, 3)))[0][0])
+    steel = None if result.steel is None else np.asarray(result.steel[lining], dtype=bool)
     return TargetSurface(result.points[lining], result.centreline, depth, boom, face_station,
-                         np.asarray(result.normals[lining], dtype=np.float64))
+                         np.asarray(result.normals[lining], dtype=np.float64), steel)

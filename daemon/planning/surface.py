@@ -5,14 +5,16 @@
   (station, angle, radius)``, ``point(station, angle, radius)`` and ``frame(station) -> (T, L, U)``.
   Angles as in daemon/perception/design.py (0 = left spring line, 90° = crown, ±180° = right);
   planning unwraps them to (−90°, 270°] so that the lining (walls and crown) is one interval.
-- :class:`TargetSurface`: the cleaned lining cloud (base frame), optional inward normals, the
+- :class:`TargetSurface`: the cleaned lining cloud (base frame), optional inward normals, which
+  points are steel (arches: obstacles, but not the rock to be sprayed at its own normal), the
   frame, the floor depth below the centreline, the boom's and the face's stations.
 - :class:`Region`: the stations and the height over the floor that are to be sprayed.
-- :class:`SurfaceGrid`: the surface as a radius field r(station, angle) on a regular grid, each
-  cell the median of its points, smoothed by normalised convolution: lightly (σ
-  ``range_sigma_m``: the surface as it is), and as an envelope that leaves out steel arches and
-  other protrusions narrower than the footprint, smoothed over the footprint (σ
-  ``normal_sigma_m``: its normals are the spray axes). Cells without points stay empty.
+- :class:`SurfaceGrid`: the rock as a radius field r(station, angle) on a regular grid, each
+  cell the median of its rock points (steel left out), smoothed by normalised convolution
+  lightly (σ ``range_sigma_m``: the surface as it is), and as an envelope that also leaves out
+  unlabelled protrusions narrower than the footprint, fitted over the footprint by local planes
+  (σ ``normal_sigma_m``: their normals are the spray axes). Cells without points stay empty;
+  cells where only steel was seen take the envelope (the rock behind the arch).
 """
 
 from __future__ import annotations
@@ -73,6 +75,7 @@ class TargetSurface:
     boom_station: float  # station of the boom's base origin
     face_station: float | None = None
     normals: F64 | None = None  # unit, into the tunnel; None: inward radial
+    steel: Mask | None = None  # points on steel arches; None: none known
     station: F64 = field(init=False)
     angle: F64 = field(init=False)
     radius: F64 = field(init=False)
@@ -81,6 +84,9 @@ class TargetSurface:
         p = check_cloud(self.points, "target surface")
         if self.normals is not None and np.shape(self.normals) != p.shape:
             raise PlanningError(f"target surface: {np.shape(self.normals)} normals for {len(p)} points")
+        if self.steel is not None and np.shape(self.steel) != (len(p),):
+            raise PlanningError(f"target surface: {np.shape(self.steel)} steel labels for {len(p)} "
+                                "points")
         if not np.isfinite(self.floor_depth):
             raise PlanningError("target surface: the floor depth is not finite")
         s, th, r = self.frame.coords(p)
@@ -102,7 +108,12 @@ class TargetSurface:
 
     def select(self, mask: Mask) -> TargetSurface:
         return TargetSurface(self.points[mask], self.frame, self.floor_depth, self.boom_station,
-                             self.face_station, None if self.normals is None else self.normals[mask])
+                             self.face_station, None if self.normals is None else self.normals[mask],
+                             None if self.steel is None else self.steel[mask])
+
+    def rock(self) -> TargetSurface:
+        """The surface without its steel: what is sprayed at its own normal and stand-off."""
+        return self if self.steel is None or not self.steel.any() else self.select(~self.steel)
 
 
 @dataclass(frozen=True)
@@ -182,10 +193,45 @@ def _smooth(values: F64, weights: F64, sigma_cells: float) -> tuple[F64, F64]:
     return np.where(w > 0, v / np.where(w > 0, w, 1.0), np.nan), w
 
 
+def _local_plane(values: F64, weights: F64, sigma_cells: float, ridge: float = 0.05
+                 ) -> tuple[F64, F64, F64, F64]:
+    """Gaussian-weighted least-squares plane v ≈ v₀ + g_i·Δi + g_j·Δj about every cell (first-
+    order normalised convolution): (v₀, g_i, g_j per cell, total weight). Unlike the weighted mean
+    it is unbiased on a sloping surface when the weights are lopsided (the edge of a shadow, a
+    dense patch beside a sparse one). ``ridge`` (× σ²) pulls the slopes of cells with one-sided
+    support towards zero."""
+    ii, jj = np.meshgrid(np.arange(values.shape[0], dtype=float),
+                         np.arange(values.shape[1], dtype=float), indexing="ij")
+    ref = float(np.sum(np.where(weights > 0, values * weights, 0.0)) / max(weights.sum(), 1e-12))
+    v = np.where(weights > 0, values - ref, 0.0)
+
+    def g(x: F64) -> F64:
+        return gaussian_filter(x, sigma_cells, mode="constant", truncate=3.0)
+
+    w = g(weights)
+    ok = w > 1e-9 * max(float(w.max()), 1e-300)
+    inv = np.where(ok, 1.0 / np.where(ok, w, 1.0), 0.0)
+    mi, mj, mv = g(weights * ii) * inv, g(weights * jj) * inv, g(weights * v) * inv
+    cii = g(weights * ii * ii) * inv - mi * mi
+    cjj = g(weights * jj * jj) * inv - mj * mj
+    cij = g(weights * ii * jj) * inv - mi * mj
+    civ = g(weights * ii * v) * inv - mi * mv
+    cjv = g(weights * jj * v) * inv - mj * mv
+    lam = ridge * sigma_cells ** 2
+    a, b, d = cii + lam, cij, cjj + lam
+    det = a * d - b * b
+    det = np.where(det > 1e-12, det, np.inf)
+    gi = (d * civ - b * cjv) / det
+    gj = (a * cjv - b * civ) / det
+    v0 = mv + gi * (ii - mi) + gj * (jj - mj) + ref
+    return np.where(ok, v0, np.nan), gi, gj, w
+
+
 @dataclass(frozen=True)
 class SurfaceGrid:
     """r(station, angle) on a regular grid: ``stations`` (S,), ``angles`` (A,) (lining angles),
-    cell counts, the median radius of each cell smoothed for range and over the footprint,
+    cell counts (rock and steel), the median radius of each cell's rock smoothed for range (where
+    only steel was seen: the footprint-smoothed rock behind it) and over the footprint,
     positions and footprint-smoothed unit inward normals (S, A, 3), cell areas (S, A) m²; NaN
     where the surface is unknown."""
 
@@ -263,17 +309,22 @@ def build_grid(surface: TargetSurface, s_range: tuple[float, float], cell_m: flo
         raise PlanningError(f"no surface points between stations {s_range[0]:.2f} and "
                             f"{s_range[1]:.2f} m")
     s, a, r = s[sel], a[sel], r[sel]
-    r_ref = float(np.median(r))
+    steel = (np.zeros(len(s), dtype=bool) if surface.steel is None
+             else np.asarray(surface.steel[sel], dtype=bool))
+    if steel.all():
+        raise PlanningError(f"only steel between stations {s_range[0]:.2f} and {s_range[1]:.2f} m")
+    r_ref = float(np.median(r[~steel]))
     da = cell_m / r_ref
     stations = np.arange(s_range[0] - cell_m, s_range[1] + 1.5 * cell_m, cell_m)
     angles = np.arange(a.min(), a.max() + da, da)
     n_s, n_a = len(stations), len(angles)
     i = np.clip(np.rint((s - stations[0]) / cell_m).astype(np.int64), 0, n_s - 1)
     j = np.clip(np.rint((a - angles[0]) / da).astype(np.int64), 0, n_a - 1)
-    flat = i * n_a + j
+    flat = np.where(steel, -1, i * n_a + j)
     # the median keeps a cell on the rock where a few points of an arch or the mesh fall in it
     r_med, cnt = binned_quantile(flat, r, n_s * n_a, 0.5, 1)
     count = cnt.reshape(n_s, n_a).astype(float)
+    on_steel = np.bincount((i * n_a + j)[steel], minlength=n_s * n_a).reshape(n_s, n_a)
     r_cell = np.nan_to_num(r_med.reshape(n_s, n_a))
     r_range, w_range = _smooth(r_cell, count, range_sigma_m / cell_m)
     # the envelope: the rock without steel arches (rings at one station, narrower than the
@@ -285,16 +336,26 @@ def build_grid(surface: TargetSurface, s_range: tuple[float, float], cell_m: flo
     size = 2 * int(np.ceil(2.0 * normal_sigma_m / cell_m)) + 1
     outer = percentile_filter(filled, 75.0, size=(size, 1), mode="nearest")
     rock = count * (r_cell >= outer - protrusion_m)
-    r_norm, w_norm = _smooth(r_cell, rock, normal_sigma_m / cell_m)
+    r_norm, g_s, g_a, w_norm = _local_plane(r_cell, rock, normal_sigma_m / cell_m)
     # the surface is known where data are near: a tenth of the typical cell's weight (for the
     # footprint-wide field, a fiftieth: it bridges shadows up to about a footprint wide)
     typical = float(np.median(count[count > 0]))
     r_range = np.where(w_range >= 0.1 * typical, r_range, np.nan)
     r_norm = np.where(w_norm >= 0.02 * typical, r_norm, np.nan)
+    # behind steel the rock is where its envelope bridges it: the layer there is laid on the rock
+    # with the arch embedded in it
+    r_range = np.where(np.isfinite(r_range) | (on_steel == 0), r_range, r_norm)
     gs, ga = np.meshgrid(stations, angles, indexing="ij")
     pos = surface.frame.point(gs, ga, np.nan_to_num(r_range, nan=r_ref))
-    pos_n = surface.frame.point(gs, ga, np.nan_to_num(r_norm, nan=r_ref))
-    nrm = np.cross(np.gradient(pos_n, cell_m, axis=0), np.gradient(pos_n, da, axis=1))
+    r0 = np.nan_to_num(r_norm, nan=r_ref)
+    pos_n = surface.frame.point(gs, ga, r0)
+    # tangents of the local planes (slopes per cell), by central differences of the frame
+    h_s, h_a = 0.5 * cell_m, 0.5 * da
+    t_s = (surface.frame.point(gs + h_s, ga, r0 + 0.5 * g_s)
+           - surface.frame.point(gs - h_s, ga, r0 - 0.5 * g_s)) / cell_m
+    t_a = (surface.frame.point(gs, ga + h_a, r0 + 0.5 * g_a)
+           - surface.frame.point(gs, ga - h_a, r0 - 0.5 * g_a)) / da
+    nrm = np.cross(t_s, t_a)
     centre = surface.frame.point(stations)[:, None, :]
     nrm = np.where((np.sum(nrm * (centre - pos_n), axis=-1) < 0)[..., None], -nrm, nrm)
     area = np.linalg.norm(nrm, axis=-1) * cell_m * da
@@ -303,5 +364,5 @@ def build_grid(surface: TargetSurface, s_range: tuple[float, float], cell_m: flo
     nrm = unit(nrm)
     nrm[~np.isfinite(r_norm)] = np.nan
     area[unknown] = 0.0
-    return SurfaceGrid(surface.frame, surface.floor_depth, stations, angles, count, r_range,
-                       r_norm, pos, nrm, area)
+    return SurfaceGrid(surface.frame, surface.floor_depth, stations, angles, count + on_steel,
+                       r_range, r_norm, pos, nrm, area)

@@ -33,7 +33,7 @@ from daemon.config import Config, format_validation_error
 from daemon.kinematics.chain import F64, Chain
 from daemon.perception.pipeline import PART_LINING, ScanResult
 from daemon.planning.settings import SprayConfig, TargetConfig
-from daemon.service.events import EventLog
+from daemon.service.events import Event, EventLog, Level
 from daemon.service.faults import AckRefused, Fault, FaultLatch
 from daemon.service.hardware import Hardware, SimHardware
 from daemon.service.jobs import Cancelled, PlanResult, SprayRun, make_plan, perceive
@@ -144,7 +144,10 @@ class Service:
         root = data_dir(self.cfg)
         self.store = await self._in_io(Store, root)
         store = self.store
-        self.events.subscribe(lambda ev: self._io.submit(store.append_event, ev.to_json()))
+        def keep(ev: Event) -> None:
+            self._io.submit(store.append_event, ev.to_json())
+
+        self.events.subscribe(keep)
         self.reports = await self._in_io(store.recent_reports, 50)
         restored = await self._in_io(store.load_latch)
         with self.lock:
@@ -223,7 +226,7 @@ class Service:
         del self.reports[50:]
         if self.store is not None:
             self._io.submit(self.store.write_report, run.id, report)
-        level = "info" if outcome == "done" else "warning"
+        level: Level = "info" if outcome == "done" else "warning"
         tr = report["tracking"]["overall"]
         self.events.add(level, "job", f"spray job {run.id} {outcome}: nozzle error mean "
                         f"{tr['position_error_mm']['mean']} mm, max {tr['position_error_mm']['max']} mm")

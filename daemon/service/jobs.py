@@ -38,9 +38,9 @@ from daemon.control.trajectory import JointTrajectory
 from daemon.kinematics.chain import F64, Chain
 from daemon.kinematics.geometry import angle_between
 from daemon.kinematics.solve import IKSolver
+from daemon.perception import scans
 from daemon.perception.design import load_design
-from daemon.perception.frame import pose_of, transform
-from daemon.perception.pipeline import ScanResult, process_scan
+from daemon.perception.pipeline import ScanResult
 from daemon.planning.plan import Plan, plan_spray
 from daemon.planning.report import plan_json, plan_summary
 from daemon.planning.settings import SprayConfig
@@ -63,9 +63,9 @@ class Cancelled(Exception):
 
 def perceive(cfg: Config, chain: Chain, scan: Scan, q: F64) -> ScanResult:
     """A scan in the LiDAR's frame, taken with the boom at joints ``q``, through perception."""
-    T = pose_of(chain, cfg.machine.lidar_mount, q, cfg.daemon.jobs.mount_rpy_deg)
     design = load_design(cfg.perception.design, cfg.directory)
-    return process_scan(transform(scan.points, T), cfg.perception, design, T[:3, 3])
+    return scans.perceive([scan.points], cfg.perception, design, chain, cfg.machine.lidar_mount,
+                          [q], cfg.daemon.jobs.mount_rpy_deg)
 
 
 @dataclass(frozen=True)
@@ -197,7 +197,6 @@ class SprayRun:
         self.index = 0
         self.executor = Executor(segs[0].trajectory, executor)
         self.executor.start()
-        self.held = False  # paused between two segments
         self.settling_s = 0.0
         self.settled = True
         self.outcome: str | None = None
@@ -238,7 +237,9 @@ class SprayRun:
             if self.settling_s > self.jobs.settle_timeout_s:
                 self.settled = False
                 self.outcome = "done"
-        elif not last and ex.phase in ("settling", "done") and not self.held:
+        elif not last and ex.phase in ("settling", "done"):
+            # the next segment starts on the tick this one ends, so a pause always finds a
+            # running executor and stops the boom along the path
             self.index += 1
             self.executor = Executor(self.segment.trajectory, self.executor_cfg)
             self.executor.start()
@@ -252,14 +253,11 @@ class SprayRun:
         ex = self.executor
         if ex.phase in ("running", "resuming"):
             ex.pause()
-        elif ex.phase in ("settling", "done"):
-            self.held = True
 
     def resume(self) -> None:
         ex = self.executor
         if ex.phase in ("paused", "pausing"):
             ex.resume()
-        self.held = False
 
     def abort(self) -> None:
         self.executor.abort()

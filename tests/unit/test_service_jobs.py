@@ -1,0 +1,145 @@
+"""The spray job on the control loop (simulated machine, simulated clock): approach, hold and
+passes in order, pause between and within segments, abort with a controlled stop, the tracking
+report; and a plan's passes turned into trajectories through their reachable points only."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from daemon.config import Config
+from daemon.control.trajectory import JointTrajectory
+from daemon.kinematics.chain import F64, Chain
+from daemon.service.jobs import JobError, SprayProgram, SprayRun
+from tests.unit.test_service_loop import Rig
+
+
+def _program(chain: Chain, q0: F64) -> SprayProgram:
+    """Two short passes back and forth on the slew (1.5° each way, 2 s)."""
+    q1 = q0.copy()
+    q1[0] += np.radians(1.5)
+    there = JointTrajectory.through([0.0, 2.0], np.stack([q0, q1]))
+    back = JointTrajectory.through([0.0, 2.0], np.stack([q1, q0]))
+    return SprayProgram([there, back], [1.0, 1.0], [2, 2], 4)
+
+
+@pytest.fixture
+def rig(cfg: Config, chain: Chain) -> Rig:
+    r = Rig(cfg, chain)
+    r.run(20)
+    return r
+
+
+def _spray(rig: Rig, cfg: Config, chain: Chain) -> SprayRun:
+    assert rig.loop.last is not None and rig.loop.last.measured is not None
+    q = rig.loop.last.measured.q
+    start = q.copy()
+    start[1] += np.radians(0.5)  # a short approach
+    run = SprayRun("j", "p", _program(chain, start), chain, q, cfg.daemon.jobs, cfg.control.executor)
+    rig.loop.start_motion(run)
+    return run
+
+
+def test_a_job_runs_its_segments_in_order_and_reports_each_pass(rig: Rig, cfg: Config, chain: Chain) -> None:
+    run = _spray(rig, cfg, chain)
+    seen: list[str] = []
+    fractions: list[float] = []
+    for _ in range(3000):
+        rig.run(1)
+        if not seen or seen[-1] != run.segment.name:
+            seen.append(run.segment.name)
+        fractions.append(run.progress()["fraction"])
+        if run.finished:
+            break
+    assert seen == ["approach", "settle", "pass 1/2", "pass 2/2"]
+    assert run.outcome == "done" and rig.ended == [(run, "done")] and not rig.latch.latched
+    assert np.all(np.diff(fractions) >= 0) and fractions[-1] == 1.0
+    rep = run.report()
+    assert [p["name"] for p in rep["passes"]] == ["pass 1/2", "pass 2/2"]
+    assert all(p["ticks"] > 100 for p in rep["passes"])
+    assert 0 < rep["overall"]["position_error_mm"]["mean"] < 50 and rep["settled"]
+
+
+def _until(rig: Rig, what: str, done: Callable[[], bool], limit: int = 5000) -> None:
+    """Tick until ``done()``; a clear failure, not a hang, if it never is."""
+    for _ in range(limit):
+        if done():
+            return
+        rig.run(1)
+    pytest.fail(f"{what} not reached in {limit} ticks")
+
+
+def test_pause_holds_the_path_and_resume_continues_it(rig: Rig, cfg: Config, chain: Chain) -> None:
+    run = _spray(rig, cfg, chain)
+    _until(rig, "pass 1", lambda: run.segment.name.startswith("pass 1"))
+    rig.run(50)
+    run.pause()
+    rig.run(150)  # the 1 s stop ramp, then standing
+    assert run.executor.phase == "paused"
+    held = run.progress()["elapsed_s"]
+    rig.run(100)
+    assert run.progress()["elapsed_s"] == held and not run.finished
+    run.resume()
+    rig.run(3000)
+    assert run.outcome == "done"
+
+
+def test_a_pause_at_the_end_of_a_pass_holds_before_the_next(rig: Rig, cfg: Config, chain: Chain) -> None:
+    run = _spray(rig, cfg, chain)
+    _until(rig, "the last 50 ms of pass 1", lambda: run.segment.name == "pass 1/2"
+           and run.executor.tau >= run.segment.trajectory.duration - 0.05)
+    run.pause()
+    rig.run(200)
+    assert run.segment.name == "pass 1/2" and run.executor.phase == "paused" and not run.finished
+    run.resume()
+    _until(rig, "pass 2", lambda: run.segment.name == "pass 2/2", limit=500)
+    assert not rig.latch.latched
+
+
+def test_abort_ends_the_job_after_a_controlled_stop(rig: Rig, cfg: Config, chain: Chain) -> None:
+    run = _spray(rig, cfg, chain)
+    rig.run(30)
+    run.abort()
+    assert run.executor.phase == "stopping"
+    rig.run(200)
+    assert run.outcome == "aborted" and rig.ended == [(run, "aborted")]
+    assert rig.hw.valve_mode == "hold" and not rig.latch.latched
+
+
+@dataclass
+class FakePlan:
+    """What SprayProgram reads of a plan: passes of (…, joints, reachable, …, times)."""
+
+    q: F64
+    ok: np.ndarray
+    passes: int = 1
+
+    @property
+    def path(self) -> list[int]:
+        return list(range(len(self.q)))
+
+    def pass_points(self, k: int) -> tuple[object, ...]:
+        t = np.arange(len(self.q), dtype=float) + 10.0 * k
+        q = np.where(self.ok[:, None], self.q, np.nan)
+        return None, None, None, q, self.ok, None, t
+
+
+def test_a_pass_runs_through_its_reachable_points_only(chain: Chain) -> None:
+    q = np.tile(chain.mid, (6, 1))
+    q[:, 0] += np.radians(np.arange(6) * 2.0)
+    ok = np.array([True, True, False, False, True, True])
+    prog = SprayProgram.from_plan(FakePlan(q, ok, passes=2), chain)  # type: ignore[arg-type]
+    assert prog.points == [4, 4] and prog.planned_points == 12
+    traj = prog.passes[1]
+    assert np.allclose(traj.times, [0.0, 1.0, 4.0, 5.0])  # holes skipped, times kept
+    assert np.isfinite(traj.q).all() and prog.start == pytest.approx(q[0])
+    assert all(p.limit_factor(chain) <= 1.0 + 1e-9 for p in prog.passes)
+
+
+def test_a_pass_with_fewer_than_two_reachable_points_cannot_be_sprayed(chain: Chain) -> None:
+    q = np.tile(chain.mid, (3, 1))
+    with pytest.raises(JobError, match="pass 1 has 1 reachable points"):
+        SprayProgram.from_plan(FakePlan(q, np.array([False, True, False])), chain)  # type: ignore[arg-type]
