@@ -1,6 +1,7 @@
 """Steel arches as marks of the design axis: found among the points inside the rock, fitted to
 the design centre (the beam's sides left out), weighed beside the rock's slice centres in the
-centreline fit, a misplaced one dropped; and the closed-form eigen-solver of the local planes."""
+centreline fit, a misplaced one dropped; its points labelled steel (not the rock beside or
+behind it); and the closed-form eigen-solver of the local planes."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from daemon.perception.arches import ArchFit, find_arches
+from daemon.perception.arches import ArchFit, find_arches, steel_mask
 from daemon.perception.centreline import Centreline, fit_offsets
 from daemon.perception.design import load_design
 from daemon.perception.settings import ArchesConfig, DesignConfig
@@ -94,6 +95,39 @@ def test_marks_pull_the_centreline_to_the_design_axis_and_a_misplaced_one_is_dro
                        mark_reject=1e6).at(near)
     assert np.abs(dropped - without).max() < 5e-4
     assert np.abs(kept - without).max() > 10 * np.abs(dropped - without).max()
+
+
+def test_an_arch_is_labelled_steel_over_its_width_and_the_rock_beside_it_is_not() -> None:
+    rng = np.random.default_rng(4)
+    steel = np.concatenate([arch_points(rng, s) for s in (1.0, 2.0, 3.0)])
+    # rock: the design line give or take 8 cm of overbreak, everywhere along the section
+    n = 20000
+    lo, hi = DESIGN.floor_angles()
+    th = rng.uniform(lo, hi + 2 * np.pi, n)
+    rock = np.column_stack([rng.uniform(0.0, 4.0, n), th,
+                            DESIGN.shape_radius(th) + rng.uniform(0.0, 0.08, n)])
+    sthr = np.concatenate([steel, rock])
+    truth = np.r_[np.ones(len(steel), bool), np.zeros(n, bool)]
+    pts, line = to_reference(sthr)
+    co = line.local(pts)
+    found = find_arches(pts, co.station, co.angle, co.radius, line, DESIGN, CFG)
+    assert len(found) == 3
+    for arch in found:
+        # the flange is 0.2 m wide; patches straddling its edges are not planar, so a little less
+        assert 0.15 < arch.width < 0.23
+    # the mask works in the arches' own frame: the design axis, as find_arches fitted it
+    axis = Centreline.straight(np.array([0.0, *CENTRE]), np.array([1.0, 0.0, 0.0]), (-1.0, 8.0))
+    ca = axis.local(pts)
+    got = steel_mask(ca.station, ca.angle, ca.radius, found, axis, DESIGN, CFG.label_margin_m)
+    assert got[truth].mean() > 0.99
+    # rock between the arches is never steel; rock just behind a flange (within its window and
+    # the margin of the design line) is, which the planner then bridges over
+    between = ~truth & np.all(np.abs(sthr[:, 0][:, None] - [1.0, 2.0, 3.0]) > 0.2, axis=1)
+    assert not got[between].any()
+    # within the three windows (about a fifth of the section) the rock less than the margin
+    # outside the design line (5 of its 8 cm of overbreak): about 12 %
+    assert got[~truth].mean() < 0.15
+    assert not steel_mask(ca.station, ca.angle, ca.radius, [], axis, DESIGN, 0.05).any()
 
 
 @settings(max_examples=60, deadline=None)
