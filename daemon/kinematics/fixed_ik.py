@@ -29,14 +29,17 @@ paper's 16 appear if only the tip position and spray axis are checked: the wrist
 if d11 = 0. With d11 = 0.15 m the flipped solutions miss the tip by 0.30 m, so FK rejects them
 (``tests/unit/test_fixed_ik.py`` checks both facts).
 
-Everything is whole-array numpy over a batch of poses; the branch tree is expanded level by level
-so each level's work is shared by the branches below it.
+A batch of poses is whole-array numpy; the branch tree is expanded level by level so each level's
+work is shared by the branches below it. A single pose goes through compiled kernels of the same
+maths instead (fixed_ik_jit.py, numba; imported and compiled on the first single-pose call), since
+numpy's per-call cost would dominate at n = 1.
 """
 
 from __future__ import annotations
 
-import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -50,10 +53,15 @@ from daemon.kinematics.geometry import (
 
 N_BRANCHES = 8
 CHUNK = 4096
+LIMIT_TOL = 1e-9  # a branch this far outside a joint limit still counts as inside (round-off)
 
 
 class StructureError(ValueError):
     """The machine's D-H table does not have the structure the closed form relies on."""
+
+
+class PoseError(ValueError):
+    """A pose given to the solver is malformed: wrong shape or non-finite entries."""
 
 
 def _link_transform(lk: Link, q: float = 0.0, skip_rz: bool = False) -> F64:
@@ -159,9 +167,7 @@ class FixedJointIK:
         self.d11, self.a11 = Lti.d, Lti.a
         self.z10_in_11 = np.array([0.0, np.sin(Lti.alpha), np.cos(Lti.alpha)])
         self.idx = dict(zip(("slew", "lift", "tele", "pitch", "roll", "tilt"), self.free, strict=True))
-        # plain-float copies for solve_one (numpy scalars are slow in scalar arithmetic)
-        self._py = (tuple(map(tuple, self.R_GM.tolist())), tuple(self.v.tolist()),
-                    tuple(self.w.tolist()), tuple(self.t0.tolist()), tuple(self.s.tolist()))
+        self._jit: tuple[Callable[..., Any], tuple[NDArray[Any], ...]] | None = None
 
     # ------------------------------------------------------------------ solve
     def _in_frame1(self, vec: F64, c1: F64, s1: F64) -> F64:
@@ -178,9 +184,14 @@ class FixedJointIK:
         T = np.asarray(T, dtype=float)
         if T.ndim == 2:
             T = T[None]
+        if T.ndim != 3 or T.shape[1:] != (4, 4):
+            raise PoseError(f"poses must be (4, 4) or (N, 4, 4), got shape {T.shape}")
         if T.shape[0] == 1:
-            q, exists, degenerate = self.solve_one(T[0])
-            return self._check(q[None], exists[None], T, np.array([degenerate]), verify)
+            q, exists, ok, in_limits, pos_err, ang_err, degenerate = self._compiled(T[0], verify)
+            return FixedSolutions(q, exists, ok, in_limits, pos_err, ang_err, np.array([degenerate]))
+        if not np.isfinite(T).all():
+            bad = np.flatnonzero(~np.isfinite(T).all(axis=(1, 2)))
+            raise PoseError(f"{bad.size} pose(s) have non-finite entries, the first is pose {bad[0]}")
         if T.shape[0] > CHUNK:
             # chunks keep every intermediate array in cache: ~1.5× the throughput at 100 k poses
             parts = [self._solve(T[i:i + CHUNK], verify) for i in range(0, T.shape[0], CHUNK)]
@@ -267,92 +278,31 @@ class FixedJointIK:
         q[~exists] = np.nan
         return self._check(q, exists, T, degenerate, verify)
 
-    def solve_one(self, T: F64) -> tuple[F64, NDArray[np.bool_], bool]:
-        """One pose in plain Python floats (numpy's per-call cost dominates at n = 1): the same
-        four steps as :meth:`_solve`, branch by branch. Returns q (8, n) with NaN rows where a
-        branch does not exist, the exists mask, and whether the pose is degenerate.
-        tests/unit/test_fixed_ik.py checks that both give the same branches."""
-        R = T[:3, :3].tolist()
-        px, py, pz = T[:3, 3].tolist()
-        sa11, ca11 = float(self.z10_in_11[1]), float(self.z10_in_11[2])
-        col0 = (R[0][0], R[1][0], R[2][0])
-        z10 = tuple(sa11 * R[i][1] + ca11 * R[i][2] for i in range(3))
-        col1 = tuple(ca11 * R[i][1] - sa11 * R[i][2] for i in range(3))
-        a11, d11 = float(self.a11), float(self.d11)
-        wx = px - a11 * col0[0] - d11 * z10[0]
-        wy = py - a11 * col0[1] - d11 * z10[1]
-        wz = pz - a11 * col0[2] - d11 * z10[2] - float(self.d1)
-        r = math.hypot(wx, wy)
-        none = np.full((N_BRANCHES, self.chain.n), np.nan), np.zeros(N_BRANCHES, dtype=bool)
-        if r < 1e-9:
-            return *none, True
-        ratio = float(self.h * self.s1) / r
-        if abs(ratio) > 1.0 + 1e-12:
-            return *none, False
-        gamma, asn = math.atan2(wy, wx), math.asin(max(-1.0, min(1.0, ratio)))
-        sa1, sa, ca10 = float(self.s1), float(self.sa10), float(self.ca10)
-        G, v, w, t0, sv = self._py
-        ts = t0[0] * sv[0] + t0[1] * sv[1]
-        tt = t0[0] ** 2 + t0[1] ** 2
-        offs = tuple(float(o) for o in (self.off1, self.off2, self.off5, self.off10, self.off11, self.beta))
-        rows: list[tuple[int, tuple[float, ...]]] = []
-        degenerate = False
+    def solve_one(self, T: ArrayLike) -> tuple[F64, NDArray[np.bool_], bool]:
+        """All branches of one pose (4, 4), unchecked: q (8, n) with NaN rows where a branch does
+        not exist, the exists mask, and whether the pose is degenerate."""
+        q, exists, *_, degenerate = self._compiled(T, verify=False)
+        return q[0], exists[0], degenerate
 
-        def frame1(c: float, s: float, x: float, y: float, z: float) -> tuple[float, float, float]:
-            return c * x + s * y, sa1 * z, sa1 * (s * x - c * y)
+    def _compiled(self, T: ArrayLike, verify: bool) -> tuple[F64, NDArray[np.bool_], NDArray[np.bool_],
+                                                            NDArray[np.bool_], F64, F64, bool]:
+        """One pose by the compiled kernel, fixed_ik_jit.solve_pose: the same maths as
+        :meth:`_solve` and :meth:`_check`, branch by branch (tests/unit/test_fixed_ik.py checks that
+        both give the same branches), since numpy's per-call cost would dominate at n = 1.
+        Returns the fields of FixedSolutions for a batch of one, the degenerate flag a bool."""
+        if self._jit is None:
+            # imported on first use: numba takes ~0.5 s to import, which start-up should not pay
+            from daemon.kinematics import fixed_ik_jit
 
-        for i1, phi1 in enumerate((gamma + asn, gamma + math.pi - asn)):
-            c1, s1 = math.cos(phi1), math.sin(phi1)
-            W1 = frame1(c1, s1, wx, wy, wz)
-            nz = frame1(c1, s1, *z10)
-            A = v[0] * nz[0] + v[1] * nz[1]
-            B = v[0] * nz[1] - v[1] * nz[0]
-            C = v[2] * nz[2] - ca10
-            rho = math.hypot(A, B)
-            if rho < 1e-9:
-                degenerate = True
-                continue
-            if abs(C / rho) > 1.0 + 1e-12:
-                continue
-            acs, delta = math.acos(max(-1.0, min(1.0, -C / rho))), math.atan2(B, A)
-            Y = [frame1(c1, s1, *col) for col in (col0, col1, z10)]  # Y[j] = column j in frame 1
-            for i2, psi in enumerate((delta + acs, delta - acs)):
-                cp, sp = math.cos(psi), math.sin(psi)
-                qx = W1[0] - (cp * w[0] - sp * w[1])
-                qy = W1[1] - (sp * w[0] + cp * w[1])
-                disc = ts * ts - tt + qx * qx + qy * qy
-                if disc < -1e-12:
-                    continue
-                # X = R_GMᵀ·Rz(ψ)ᵀ·Y; Z0, Z1 are the first two rows of Rz(ψ)ᵀ·Y, row 2 is Y's
-                z0 = [cp * Y[j][0] + sp * Y[j][1] for j in range(3)]
-                z1 = [cp * Y[j][1] - sp * Y[j][0] for j in range(3)]
-                y2 = [Y[j][2] for j in range(3)]
-                x20 = G[0][2] * z0[0] + G[1][2] * z1[0] + G[2][2] * y2[0]
-                x21 = G[0][2] * z0[1] + G[1][2] * z1[1] + G[2][2] * y2[1]
-                x02 = G[0][0] * z0[2] + G[1][0] * z1[2] + G[2][0] * y2[2]
-                x12 = G[0][1] * z0[2] + G[1][1] * z1[2] + G[2][1] * y2[2]
-                th11 = math.atan2(x20 / sa, x21 / sa) - offs[4]
-                th10 = math.atan2(x02 / sa, -x12 / sa) - offs[3]
-                root = math.sqrt(max(disc, 0.0))
-                base = math.atan2(qy, qx)
-                for i3, dtel in enumerate((-ts + root, -ts - root)):
-                    phi2 = base - math.atan2(t0[1] + dtel * sv[1], t0[0] + dtel * sv[0])
-                    rows.append((i1 * 4 + i2 * 2 + i3,
-                                 (phi1 - offs[0], phi2 - offs[1], dtel, psi - phi2 - offs[5] - offs[2],
-                                  th10, th11)))
-        nan = float("nan")
-        full = [[nan] * self.chain.n for _ in range(N_BRANCHES)]
-        exists = np.zeros(N_BRANCHES, dtype=bool)
-        two_pi = 2.0 * math.pi
-        for k, vals in rows:
-            row = full[k]
-            for j, val, rev in zip(self.free, vals, (True, True, False, True, True, True), strict=True):
-                row[j] = val - two_pi * round(val / two_pi) if rev else val
-            for j, val in zip(self.frozen_idx, self.frozen_val, strict=True):
-                row[j] = val
-            exists[k] = True
-        out = np.array(full)
-        return out, exists, degenerate
+            self._jit = fixed_ik_jit.solve_pose, fixed_ik_jit.constants(self)
+        kernel, consts = self._jit
+        Tm = np.ascontiguousarray(T, dtype=np.float64)
+        if Tm.shape != (4, 4):
+            raise PoseError(f"a pose must be a 4×4 matrix, got shape {Tm.shape}")
+        q, exists, ok, in_limits, pos_err, ang_err, degenerate, finite = kernel(Tm, *consts, verify)
+        if not finite:
+            raise PoseError("the pose has non-finite entries")
+        return q, exists, ok, in_limits, pos_err, ang_err, degenerate
 
     def _check(self, q: F64, exists: NDArray[np.bool_], T: F64, degenerate: NDArray[np.bool_],
                verify: bool) -> FixedSolutions:
@@ -372,7 +322,7 @@ class FixedJointIK:
             pos_err = np.where(exists, 0.0, np.inf)
             ang_err = pos_err.copy()
             ok = exists.copy()
-        in_limits = ok & self.chain.within_limits(q, tol=1e-9)  # NaN compares False
+        in_limits = ok & self.chain.within_limits(q, tol=LIMIT_TOL)  # NaN compares False
         return FixedSolutions(q, exists, ok, in_limits, pos_err, ang_err, degenerate)
 
     # ------------------------------------------------------------------ 5-D

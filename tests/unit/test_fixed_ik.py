@@ -1,6 +1,10 @@
-"""The paper's fixed-joint closed-form IK: every branch, verified, and why there are 8, not 16."""
+"""The paper's fixed-joint closed-form IK: every branch, verified, and why there are 8, not 16;
+the compiled single-pose path against the batched one; bad poses refused."""
 
 from __future__ import annotations
+
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -10,8 +14,8 @@ from scipy.optimize import least_squares
 
 from daemon.config import Config
 from daemon.kinematics.chain import Chain
-from daemon.kinematics.fixed_ik import N_BRANCHES, FixedJointIK, StructureError
-from daemon.kinematics.geometry import rotation_angle, wrap_angle
+from daemon.kinematics.fixed_ik import N_BRANCHES, FixedJointIK, FixedSolutions, PoseError, StructureError
+from daemon.kinematics.geometry import matrix_from_axis_roll, rotation_angle, wrap_angle
 
 from .test_chain import random_machine
 
@@ -178,3 +182,141 @@ def test_singular_pose_is_flagged_and_reported(chain: Chain, cfg: Config) -> Non
     assert sol.degenerate[0] and not sol.ok.any()
     r = IKSolver(chain, cfg.machine.ik).solve_pose(T, mode="fixed")
     assert r.chosen is None and r.reason is not None and r.reason.startswith("singular")
+
+
+def mixed_poses(chain: Chain, ik: FixedJointIK, rng: np.random.Generator, frozen: tuple[float, float],
+                n: int) -> np.ndarray:
+    """n poses, a fifth each: reachable (FK of random joints); arbitrary (random position in a
+    60 m box and random orientation: mostly unreachable, some with only some branches); wrist on
+    the slew axis (degenerate); roll 90° with tilt 0 (with the swing frozen at 0 the tilt axis is
+    normal to the boom plane, degenerate); and reachable poses whose rotation part is perturbed by
+    1e-9..1e-4 (not a rotation, so FK misses them by about that much: ok either way)."""
+    k = n // 5
+    reach = chain.fk(random_frozen_q(chain, rng, k, frozen))
+    d = rng.normal(size=(k, 3))
+    arbitrary = matrix_from_axis_roll(rng.uniform(-30, 30, (k, 3)), d / np.linalg.norm(d, axis=1, keepdims=True),
+                                      rng.uniform(-np.pi, np.pi, k))
+    on_axis = chain.fk(random_frozen_q(chain, rng, k, frozen))
+    z10 = on_axis[:, :3, :3] @ ik.z10_in_11
+    wrist = np.zeros((k, 3))
+    wrist[:, 2] = rng.uniform(-5, 10, k)
+    on_axis[:, :3, 3] = wrist + ik.a11 * on_axis[:, :3, 0] + ik.d11 * z10
+    q = random_frozen_q(chain, rng, k, frozen)
+    q[:, ik.idx["roll"]], q[:, ik.idx["tilt"]] = np.pi / 2 - ik.off10, -ik.off11
+    perturbed = chain.fk(random_frozen_q(chain, rng, n - 4 * k, frozen))
+    scale = 10.0 ** rng.uniform(-9, -4, (n - 4 * k, 1, 1))
+    perturbed[:, :3, :3] += scale * rng.normal(size=(n - 4 * k, 3, 3))
+    return np.concatenate([reach, arbitrary, on_axis, chain.fk(q), perturbed])
+
+
+def assert_single_matches_batch(ik: FixedJointIK, one: FixedSolutions, batch: FixedSolutions, i: int) -> None:
+    """The single-pose result for pose i agrees with row i of the batched one: the same
+    degenerate flag; if not degenerate, the same branches (NaN rows where none), exists, ok and
+    in_limits masks and FK errors (inf where no branch). A degenerate slew or ψ root gives no
+    branches in the single-pose path, while the batch keeps what its formulas give there (FK then
+    rejects or accepts them), so for degenerate poses the single path's branches are a subset.
+    q agrees to 1e-6, not 1e-9: near a double root of step 2 (roll 90°, tilt 0 with the swing
+    frozen off 0 puts the acos argument at ±1) a 1-ulp difference between numpy's and the C
+    library's functions moves the roots by ~√ε ≈ 1e-8; both still reproduce the pose."""
+    chain = ik.chain
+    assert one.degenerate.shape == (1,) and one.degenerate[0] == batch.degenerate[i]
+    ex = one.exists[0]
+    assert np.isnan(one.q[0][~ex]).all()
+    assert not one.ok[0][~ex].any() and np.isinf(one.pos_err[0][~ex]).all() and np.isinf(one.ang_err[0][~ex]).all()
+    if ex.any():
+        assert batch.exists[i][ex].all()
+        assert np.max(_same(one.q[0][ex], batch.q[i][ex], chain)) < 1e-6
+        assert np.allclose(one.pos_err[0][ex], batch.pos_err[i][ex], rtol=1e-6, atol=1e-12)
+        assert np.allclose(one.ang_err[0][ex], batch.ang_err[i][ex], rtol=1e-6, atol=1e-12)
+        assert (one.ok[0][ex] == batch.ok[i][ex]).all()
+        assert (one.in_limits[0][ex] == batch.in_limits[i][ex]).all()
+    if not one.degenerate[0]:
+        for field in ("exists", "ok", "in_limits"):
+            assert (getattr(one, field)[0] == getattr(batch, field)[i]).all(), field
+
+
+@pytest.mark.parametrize("frozen", [(0.0, 0.0), (0.4, 1.5), (-1.0, 0.4)])
+def test_compiled_single_pose_matches_the_batch_on_1200_mixed_poses(chain: Chain, frozen: tuple[float, float]) -> None:
+    rng = np.random.default_rng(14)
+    ik = FixedJointIK(chain, {"swing": frozen[0], "tele2": frozen[1]})
+    T = mixed_poses(chain, ik, rng, frozen, 1200)
+    for verify in (True, False):
+        batch = ik.solve(T, verify=verify)
+        for i in range(len(T)):
+            assert_single_matches_batch(ik, ik.solve(T[i], verify=verify), batch, i)
+    # the mix has every case: all branches, some, none; degenerate and not; branches FK rejects
+    batch = ik.solve(T)
+    counts = batch.exists.sum(axis=1)
+    assert (counts == 8).any() and (counts == 0).any() and batch.degenerate.sum() >= 240
+    assert (batch.exists & ~batch.ok).sum() > 100 and (batch.ok & ~batch.in_limits).any()
+    if frozen[0] != 0.0:
+        assert ((counts > 0) & (counts < 8)).any()
+    one, exists, degenerate = ik.solve_one(T[0])
+    assert one.shape == (N_BRANCHES, chain.n) and exists.shape == (N_BRANCHES,) and isinstance(degenerate, bool)
+
+
+def test_compiled_single_pose_matches_the_batch_on_other_machines(cfg: Config) -> None:
+    """The compiled FK check walks the link table itself: other dimensions must agree too."""
+    rng = np.random.default_rng(15)
+    for _ in range(3):
+        ch = Chain.from_config(random_machine(cfg.machine, rng))
+        ik = FixedJointIK(ch, {"swing": 0.2, "tele2": 0.5})
+        T = mixed_poses(ch, ik, rng, (0.2, 0.5), 200)
+        batch = ik.solve(T)
+        assert batch.ok.any()
+        for i in range(len(T)):
+            assert_single_matches_batch(ik, ik.solve(T[i]), batch, i)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.floats(-1.0, 1.0), min_size=8, max_size=8), st.floats(-0.5, 0.5), st.floats(0.0, 2.0),
+       st.floats(-40.0, 40.0), st.booleans())
+def test_property_compiled_single_pose_matches_the_batch(chain: Chain, frac: list[float], swing: float,
+                                                        tele2: float, shift: float, verify: bool) -> None:
+    """Any posture with any frozen values, moved sideways by ``shift`` (often out of reach)."""
+    q = chain.mid + 0.5 * np.array(frac) * chain.range
+    q[4], q[5] = swing, tele2
+    T = chain.fk(q)
+    T[1, 3] += shift
+    ik = FixedJointIK(chain, {"swing": swing, "tele2": tele2})
+    assert_single_matches_batch(ik, ik.solve(T, verify=verify), ik.solve(np.stack([T, T]), verify=verify), 0)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_non_finite_pose_is_refused_clearly(chain: Chain, bad: float) -> None:
+    ik = FixedJointIK(chain, {"swing": 0.0, "tele2": 0.0})
+    T = chain.fk(np.zeros((3, 8)))
+    T[1, 0, 3] = bad
+    with pytest.raises(PoseError, match="non-finite"):
+        ik.solve_one(T[1])
+    with pytest.raises(PoseError, match="non-finite"):
+        ik.solve(T[1])
+    with pytest.raises(PoseError, match="first is pose 1"):
+        ik.solve(T)
+
+
+@pytest.mark.parametrize("shape", [(3, 4), (4, 3), (16,), (2, 3, 3)])
+def test_pose_of_wrong_shape_is_refused_clearly(chain: Chain, shape: tuple[int, ...]) -> None:
+    ik = FixedJointIK(chain, {"swing": 0.0, "tele2": 0.0})
+    with pytest.raises(PoseError, match="got shape"):
+        ik.solve(np.zeros(shape))
+    if len(shape) == 2:
+        with pytest.raises(PoseError, match="got shape"):
+            ik.solve_one(np.zeros(shape))
+
+
+def test_importing_and_batch_solving_do_not_load_numba() -> None:
+    """numba costs ~0.5 s to import: only the first single-pose solve may load it, so start-up
+    (the CLI) and batch-only users do not pay for it."""
+    code = ("import sys, numpy as np\n"
+            "from daemon.config import load_config\n"
+            "from daemon.kinematics.chain import Chain\n"
+            "from daemon.kinematics.fixed_ik import FixedJointIK\n"
+            "ch = Chain.from_config(load_config().machine)\n"
+            "ik = FixedJointIK(ch, {'swing': 0.0, 'tele2': 0.0})\n"
+            "ik.solve(ch.fk(np.zeros((2, 8))))\n"
+            "assert 'numba' not in sys.modules, 'numba imported before a single-pose solve'\n"
+            "ik.solve(ch.fk(np.zeros(8)))\n"
+            "assert 'numba' in sys.modules\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=240)
+    assert r.returncode == 0, r.stderr
