@@ -2,15 +2,17 @@
 
 :func:`solve_pose` is ``FixedJointIK._solve`` followed by ``FixedJointIK._check`` for one pose,
 branch by branch. For one pose the batched numpy path pays numpy's per-call cost on each of its
-~150 small array operations (~0.4 ms with the FK check) and plain CPython pays ~70 ns per float
-operation (~0.1 ms without it); compiled, the work takes a few µs and the call into it about as
-much again, which is why there is one entry point and the constants come packed in a few arrays.
+~150 small array operations (~0.6 ms, ~0.9 ms with the FK check) and plain CPython ~70 ns per float
+operation (the former pure-Python path: ~0.1 ms without the check); compiled, the work takes a few
+µs and the call into it about as much again, which is why there is one entry point and the
+constants come packed in a few arrays (tests/benchmarks/bench_kinematics.py measures all of this).
 
 Importing this module imports numba (~0.5 s), so fixed_ik.py imports it on the first single-pose
-solve, not at start-up; the first call compiles (about a second on a quiet machine, then it is
-cached in __pycache__ by ``cache=True`` and later processes load it in ~0.1 s). numba's cache
-is keyed on this file alone and freezes the globals it reads, so everything the kernel reads from
-elsewhere (the chain, tolerances, link kinds) comes in as arguments.
+solve, not at start-up. The first call in a process with no cache compiles (6-7 s measured on the
+loaded 2-core development machine); ``cache=True`` keeps the result in __pycache__, and later
+processes load it in ~0.1 s. numba's cache is keyed on this file alone and freezes the globals it
+reads, so everything the kernel reads from elsewhere (the chain, tolerances, link kinds) comes in
+as arguments.
 """
 
 from __future__ import annotations

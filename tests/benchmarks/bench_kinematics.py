@@ -5,11 +5,20 @@ IK's success rate and time per solve on reachable random targets.
 Run: .venv/bin/python tests/benchmarks/bench_kinematics.py [--quick]
 Targets (issue 2): closed form ≥ 300,000 poses/s batched (all branches), single pose ≤ 50 µs;
 redundant 5-D success ≥ 99 % on reachable targets.
+
+A single pose goes through the numba-compiled kernel (daemon/kinematics/fixed_ik_jit.py); its first
+call is timed apart, in a fresh process with an empty numba cache (import + JIT compile) and in
+this one (import + load from the cache), and the latencies are of later calls. The in-process
+baseline for one pose is the batched numpy path (FixedJointIK._solve) given a batch of one.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import subprocess
+import sys
+import tempfile
 import time
 
 import numpy as np
@@ -29,6 +38,29 @@ def best_of(fn, repeats: int) -> float:  # type: ignore[no-untyped-def]
         fn()
         best = min(best, time.perf_counter() - t0)
     return best
+
+
+_FIRST_CALL = """
+import time
+import numpy as np
+from daemon.config import load_config
+from daemon.kinematics.chain import Chain
+from daemon.kinematics.fixed_ik import FixedJointIK
+chain = Chain.from_config(load_config().machine)
+ik = FixedJointIK(chain, {"swing": 0.0, "tele2": 0.0})
+T = chain.fk(np.zeros(8))
+t0 = time.perf_counter()
+ik.solve(T)
+print(time.perf_counter() - t0)
+"""
+
+
+def first_call_cold() -> float:
+    """Seconds for the first single-pose solve in a fresh process with an empty numba cache."""
+    with tempfile.TemporaryDirectory() as cache:
+        out = subprocess.run([sys.executable, "-c", _FIRST_CALL], capture_output=True, text=True, check=True,
+                             env={**os.environ, "NUMBA_CACHE_DIR": cache})
+    return float(out.stdout.strip().splitlines()[-1])
 
 
 def main() -> None:
@@ -57,6 +89,12 @@ def main() -> None:
     aerr = sol.ang_err[sol.ok].max()
     print(f"  worst FK error             {perr:.1e} m, {aerr:.1e} rad")
     reps = 300 if args.quick else 2000
+    t_cold = first_call_cold()
+    t0 = time.perf_counter()
+    ik.solve(T[0])
+    t_warm = time.perf_counter() - t0
+    print(f"  first call (JIT compile)   {t_cold:.2f} s in a fresh process with an empty numba cache; "
+          f"{t_warm:.2f} s loading numba's cache (numba import included in both)")
 
     def latency(fn) -> np.ndarray:  # type: ignore[no-untyped-def]
         lat = []
@@ -69,8 +107,14 @@ def main() -> None:
 
     lat_ik = latency(ik.solve_one)
     lat_us = latency(ik.solve)
+    lat_np_ik = latency(lambda Ti: ik._solve(Ti[None], verify=False))
+    lat_np = latency(lambda Ti: ik._solve(Ti[None], verify=True))
     print(f"  single pose, IK only       median {np.median(lat_ik):.1f} µs, p99 {np.percentile(lat_ik, 99):.1f} µs")
     print(f"  single pose, IK + FK check median {np.median(lat_us):.1f} µs, p99 {np.percentile(lat_us, 99):.1f} µs")
+    print(f"  baseline: one pose by the batched numpy path: IK only median {np.median(lat_np_ik):.1f} µs, "
+          f"IK + FK check {np.median(lat_np):.1f} µs")
+    print(f"  ratio: compiled single pose is {np.median(lat_np_ik) / np.median(lat_ik):.0f}× (IK only), "
+          f"{np.median(lat_np) / np.median(lat_us):.0f}× (IK + FK check) faster than the numpy path")
     py = time.perf_counter()
     x = 0.5
     for _ in range(100_000):
