@@ -180,7 +180,8 @@ class FixedJointIK:
                          self.s1 * (s1 * vb[..., 0] - c1 * vb[..., 1])], axis=-1)
 
     def solve(self, T: ArrayLike, verify: bool = True) -> FixedSolutions:
-        """All branches for poses T of shape (4, 4) or (N, 4, 4)."""
+        """All branches for poses T of shape (4, 4) or (N, 4, 4); PoseError for another shape or
+        a non-finite entry."""
         T = np.asarray(T, dtype=float)
         if T.ndim == 2:
             T = T[None]
