@@ -88,3 +88,15 @@ def test_bad_config_dir_is_one_clean_line(tmp_path: object, capsys: pytest.Captu
     code = main(["kin", "fk", "--config", "/nonexistent/shotcrete"])
     err = capsys.readouterr().err
     assert code == 2 and "does not exist" in err and "Traceback" not in err
+
+
+def test_a_command_loads_only_its_own_module_and_the_overview_lists_all() -> None:
+    """`kin` starts without open3d, matplotlib or FastAPI (the other commands' imports)."""
+    code = ("import sys; from daemon.cli import build_parser; build_parser(['kin', 'fk']); "
+            "print([m for m in ('open3d', 'matplotlib', 'fastapi', 'daemon.cli.serve') if m in sys.modules])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+    overview = subprocess.run([sys.executable, "-m", "daemon.cli", "--help"], capture_output=True,
+                              text=True, check=True).stdout
+    for name in ("config", "kin", "sim", "scan", "plan", "thickness", "serve"):
+        assert f"    {name}" in overview
