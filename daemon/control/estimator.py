@@ -7,6 +7,16 @@ function of lift, pitch and swing otherwise); the estimator solves the tilt equa
 inclinometer joints by Newton's method on the chain's link frames, starting from the last
 estimate (one iteration per tick is enough at 100 Hz; a reset iterates to convergence).
 
+With gyro fusion ([estimator.fusion]) a single-axis rate gyro sits beside each inclinometer; its
+reading is the link's angular rate about the inclinometer's side axis (forward × up), a linear
+function of the joint velocities (``G(q)·v``, from the link frames). The inclinometer joints'
+velocities are solved from the gyros, the other joints' velocities (encoders) taken from their
+filters, and each inclinometer joint runs a complementary filter (:func:`fuse`): the gyro's joint
+rate integrated, pulled towards the inclinometer's angle below the crossover 1/τ, with the gyro's
+bias estimated by the same loop (ωn = 1/τ). A MEMS inclinometer's acceleration error, fast, is
+thereby rejected, and a constant gyro bias leaves no steady error. Its output replaces the
+inclinometer angle below.
+
 Each joint then runs an α-β tracking filter (the steady-state Kalman filter of a constant-velocity
 model: no lag on ramps) and its reading's known latency is made up by extrapolating along the
 estimated velocity. The object keeps its state explicitly (``state``); ``update`` is one tick.
@@ -39,13 +49,36 @@ class JointState:
 
 
 @dataclass(frozen=True)
+class FusionState:
+    """Per fused joint (m,): the fused angle (at the gyro's time) and the estimated rate bias."""
+
+    angle: F64
+    bias: F64
+
+
+def fuse(state: FusionState, angle: F64, rate: F64, dt: float, kp: F64, ki: F64,
+         lag: F64) -> FusionState:
+    """One step of the complementary filter, all joints at once: integrate ``rate`` − bias over
+    dt, then correct by the innovation against ``angle``, a measurement ``lag`` s older than the
+    rate (compared with the fused angle moved back along the rate by that much). kp = 2ζ/τ,
+    ki = 1/τ²: the angle follows ``angle`` below 1/τ and ``rate`` above it."""
+    rate = rate - state.bias
+    predicted = state.angle + rate * dt
+    innovation = wrap_angle(angle - (predicted - rate * lag))
+    return FusionState(angle=wrap_angle(predicted + kp * dt * innovation),
+                       bias=state.bias - ki * dt * innovation)
+
+
+@dataclass(frozen=True)
 class EstimatorState:
     """filtered: the α-β filter's position (at the readings' time) and velocity; measured: the last
-    joint positions solved from the readings (the next Newton start)."""
+    joint positions solved from the readings (the next Newton start); fusion: the gyro fusion of
+    the inclinometer joints (None without gyros)."""
 
     position: F64
     velocity: F64
     measured: F64
+    fusion: FusionState | None = None
 
 
 class Estimator:
@@ -80,6 +113,17 @@ class Estimator:
         except MountError as exc:
             raise EstimatorConfigError(f"estimator.joints: {exc}") from None
         self._probe = np.zeros((len(self.incl_idx) + 1, chain.n))
+        fc = cfg.fusion
+        self.gyros = len(self.incl_idx) if fc.enabled else 0
+        self.channels = chain.n + self.gyros
+        self.kp = np.full(self.gyros, 2.0 * fc.damping_ratio / fc.time_constant_s)
+        self.ki = np.full(self.gyros, 1.0 / fc.time_constant_s**2)
+        self.lag = np.zeros(self.gyros)
+        if self.gyros:
+            # the fused joints' angle is as old as the gyro's: latency made up, and the
+            # inclinometer's extra age taken out in the filter
+            self.lag = np.maximum(self.latency[self.incl_idx] - fc.latency_s, 0.0)
+            self.latency[self.incl_idx] = fc.latency_s
         self.state: EstimatorState | None = None
 
     # ------------------------------------------------------------------ readings → joints
@@ -111,27 +155,72 @@ class Estimator:
         q[self.incl_idx] = wrap_angle(q[self.incl_idx])
         return q
 
+    def gyro_gains(self, q: F64) -> F64:
+        """G (G, n): each gyro's reading per unit joint velocity at posture q (n,)."""
+        n = self.chain.n
+        rows = np.repeat(np.asarray(q, dtype=float)[None], n + 1, axis=0)
+        rows[np.arange(1, n + 1), np.arange(n)] += _EPS
+        gains = np.empty((self.gyros, n))
+        for i, tilt in enumerate(self.tilts):
+            fwd, up, _ = tilt.frame(rows)
+            gains[i] = (fwd[1:] - fwd[0]) @ up[0] / _EPS
+        return gains
+
+    def joint_rates(self, q: F64, rates: F64, velocity: F64) -> F64:
+        """The inclinometer joints' velocities (m,) from the gyro readings (G,) at posture q, the
+        other joints moving at ``velocity`` (n,)."""
+        gains = self.gyro_gains(q)
+        rest = np.ones(self.chain.n, dtype=bool)
+        rest[self.incl_idx] = False
+        rhs = rates - gains[:, rest] @ velocity[rest]
+        square = gains[:, self.incl_idx]
+        try:
+            out: F64 = np.asarray(np.linalg.solve(square, rhs), dtype=float)
+        except np.linalg.LinAlgError:  # a gyro insensitive to its joint: least squares
+            out = np.asarray(np.linalg.lstsq(square, rhs, rcond=None)[0], dtype=float)
+        return out
+
+    def _checked(self, readings: F64) -> F64:
+        r = np.asarray(readings, dtype=float)
+        if r.shape != (self.channels,) or not np.isfinite(r).all():
+            gyros = f" ({self.chain.n} sensors, then {self.gyros} gyros)" if self.gyros else ""
+            raise ValueError(f"estimator readings must be {self.channels} finite numbers{gyros}, "
+                             f"got shape {r.shape}")
+        return r
+
     # ------------------------------------------------------------------ filter
     def reset(self, readings: F64, guess: F64 | None = None) -> JointState:
-        """Start from one set of readings, at rest."""
+        """Start from one set of readings, at rest (the gyro bias estimate from zero)."""
+        r = self._checked(readings)
         start = self.chain.mid.copy() if guess is None else np.asarray(guess, dtype=float).copy()
-        q = self.joints_from_readings(readings, start, 20)
-        self.state = EstimatorState(position=q, velocity=np.zeros(self.chain.n), measured=q)
+        q = self.joints_from_readings(r[: self.chain.n], start, 20)
+        fusion = None
+        if self.gyros:
+            fusion = FusionState(angle=q[self.incl_idx].copy(), bias=np.zeros(self.gyros))
+        self.state = EstimatorState(position=q, velocity=np.zeros(self.chain.n), measured=q,
+                                    fusion=fusion)
         return JointState(q=q.copy(), v=np.zeros(self.chain.n))
 
     def update(self, readings: F64, dt: float) -> JointState:
-        """One tick: new readings, dt since the last."""
+        """One tick: new readings (n, then the gyros' G), dt since the last."""
         if self.state is None:
             return self.reset(readings)
-        r = np.asarray(readings, dtype=float)
-        if r.shape != (self.chain.n,) or not np.isfinite(r).all():
-            raise ValueError(f"estimator readings must be {self.chain.n} finite numbers")
+        r = self._checked(readings)
         s = self.state
-        z = self.joints_from_readings(r, s.measured, self.cfg.newton_iterations)
+        n = self.chain.n
+        measured = self.joints_from_readings(r[:n], s.measured, self.cfg.newton_iterations)
+        z = measured
+        fusion = s.fusion
+        if fusion is not None:
+            rate = self.joint_rates(s.position, r[n:], s.velocity)
+            fusion = fuse(fusion, measured[self.incl_idx], rate, dt, self.kp, self.ki, self.lag)
+            z = measured.copy()
+            z[self.incl_idx] = fusion.angle
         predicted = s.position + s.velocity * dt
         resid = z - predicted
         resid = np.where(self.chain.revolute, wrap_angle(resid), resid)
         position = predicted + self.alpha * resid
         velocity = s.velocity + (self.beta / dt) * resid
-        self.state = EstimatorState(position=position, velocity=velocity, measured=z)
+        self.state = EstimatorState(position=position, velocity=velocity, measured=measured,
+                                    fusion=fusion)
         return JointState(q=position + velocity * self.latency, v=velocity.copy())

@@ -85,6 +85,21 @@ def _reference_estimates() -> dict[str, JointEstimateConfig]:
             "roll": _enc(-1.20, 0.0058), "tilt": _enc(0.60, 0.0058)}
 
 
+class FusionConfig(StrictModel):
+    """Gyro fusion of the inclinometer joints: a complementary filter with bias estimation per
+    joint, crossing over from the gyro to the inclinometer at 1/time_constant_s."""
+
+    enabled: bool = Field(
+        False, description="the readings carry a rate gyro per inclinometer (sim.toml [sensors.gyro])")
+    time_constant_s: float = Field(
+        2.0, ge=0.05, le=30.0,
+        description="crossover time constant: slower than it, the inclinometer; faster, the gyro")
+    damping_ratio: float = Field(1.0, ge=0.3, le=3.0, description="of the angle-bias loop")
+    latency_s: float = Field(
+        0.008, ge=0.0, le=0.2,
+        description="gyro latency plus its filter's delay: the fused angle's, made up by extrapolation")
+
+
 class EstimatorConfig(StrictModel):
     """Sensor readings → joint positions and velocities."""
 
@@ -92,6 +107,7 @@ class EstimatorConfig(StrictModel):
         1, ge=1, le=20,
         description="per tick, from the last estimate, to turn inclinometer tilts into joint angles")
     joints: dict[str, JointEstimateConfig] = Field(default_factory=_reference_estimates)
+    fusion: FusionConfig = FusionConfig()
 
 
 class ValveConfig(StrictModel):

@@ -279,8 +279,39 @@ class SensorRandomConfig(StrictModel):
     )
 
 
+class GyroConfig(StrictModel):
+    """A single-axis MEMS rate gyro beside each inclinometer, on the same link: the angular rate
+    about the inclinometer's side axis (forward × up), the axis its tilt turns about. Defaults: an
+    industrial/automotive MEMS IMU gyro at its ±125 °/s range (BMI088 / ICM-42688 / ADIS16470
+    class data sheets: noise density 0.003–0.014 °/s/√Hz, in-run bias stability 2–10 °/h, zero-rate
+    offset ±0.5–3 °/s before and about ±0.05–0.1 °/s after a standstill zero-rate calibration,
+    16-bit output 0.004 °/s per LSB, digital low-pass 20–200 Hz)."""
+
+    enabled: bool = Field(False, description="a gyro on every inclinometer-carrying link")
+    noise_density_deg_s_rthz: float = Field(
+        0.008, ge=0.0, le=0.1, description="white rate noise, °/s/√Hz")
+    bias_deg_s: float = Field(
+        0.05, ge=-5.0, le=5.0, description="zero-rate error left after calibration, nominal plant")
+    bias_range_deg_s: Range = Field(
+        (-0.1, 0.1), description="a randomised plant draws each gyro's bias from this")
+    bias_walk_deg_s_rts: float = Field(
+        0.0005, ge=0.0, le=0.1, description="bias random walk (rate random walk), °/s/√s")
+    resolution_deg_s: float = Field(0.004, gt=0.0, le=1.0)
+    lowpass_hz: float = Field(50.0, gt=0.1, le=1000.0, description="internal first-order filter")
+    latency_s: float = Field(0.005, ge=0.0, le=0.1, description="sampling to the reading on the bus")
+    drift_seed: int = Field(0, ge=0, description="the bias walk's realisation")
+
+    @model_validator(mode="after")
+    def _bias_in_range(self) -> GyroConfig:
+        lo, hi = self.bias_range_deg_s
+        if not lo <= self.bias_deg_s <= hi:
+            raise ValueError(f"gyro bias {self.bias_deg_s} is outside bias_range_deg_s [{lo}, {hi}]")
+        return self
+
+
 class SensorsConfig(StrictModel):
-    """The joint sensors, one per joint."""
+    """The joint sensors, one per joint, and the rate gyros beside the inclinometers."""
 
     joints: dict[str, SensorConfig] = Field(default_factory=_reference_sensors)
     random: SensorRandomConfig = SensorRandomConfig()
+    gyro: GyroConfig = GyroConfig()

@@ -8,10 +8,17 @@ One sensor per joint, as on the real boom (paper §4, brief §5):
   sees the boom's bending; the estimator has to turn absolute tilts into joint angles. A MEMS sensor
   without gyro fusion reads specific force, gravity minus the sensor point's acceleration
   (``acceleration_error``), and so errs while the boom accelerates;
-- an **angle encoder** reads its joint's angle, a **draw-wire sensor** its telescope's extension.
+- an **angle encoder** reads its joint's angle, a **draw-wire sensor** its telescope's extension;
+- a **rate gyro** ([sensors.gyro], switchable) beside each inclinometer reads its link's angular
+  rate about the inclinometer's side axis s = forward × up, the axis the tilt turns about
+  (``ω·s = (dforward/dt)·up``, from the link frames of consecutive integration steps), with a bias
+  that walks randomly (a seeded walk carried in the state). Gyro readings follow the joint
+  sensors', in the inclinometers' order, so readings have n + G values with G gyros.
 
 Each sensor's signal chain: true value → internal first-order low-pass → latency → zero offset
-(what field calibration leaves as residual bias) → white noise → quantisation to its resolution.
+(what field calibration leaves as residual bias; a gyro's walking bias) → white noise →
+quantisation to its resolution. A gyro's white noise per reading is its noise density over its
+low-pass's noise bandwidth (π/2 · f_c).
 Readings are in SI units (rad, m), in the chain's joint order. The filter and latency run on the
 plant's integration steps (the plant's ``trail``); noise and quantisation are applied when read.
 """
@@ -25,7 +32,7 @@ from numpy.typing import NDArray
 
 from daemon.control.inclination import MountError, Tilt
 from daemon.kinematics.chain import F64, Chain
-from drivers.sim.machine_settings import SensorConfig, SensorsConfig
+from drivers.sim.machine_settings import GyroConfig, SensorConfig, SensorsConfig
 
 GRAVITY_M_S2 = 9.80665
 
@@ -45,6 +52,7 @@ class SensorParams:
     lowpass_hz: F64
     latency_s: F64
     accel_error: NDArray[np.bool_]
+    gyro_bias: F64  # (G,) rad/s at the start, one per inclinometer when the gyros are on, else (0,)
 
 
 def _si(chain: Chain, name: str, sc: SensorConfig, j: int) -> tuple[float, float, float, F64]:
@@ -91,7 +99,12 @@ def nominal_sensors(cfg: SensorsConfig, chain: Chain) -> SensorParams:
         lowpass_hz=np.array([sc.lowpass_hz for sc in scs]),
         latency_s=np.array([sc.latency_s for sc in scs]),
         accel_error=np.array([sc.acceleration_error for sc in scs]),
+        gyro_bias=np.full(_gyros(cfg, scs), np.radians(cfg.gyro.bias_deg_s)),
     )
+
+
+def _gyros(cfg: SensorsConfig, scs: list[SensorConfig]) -> int:
+    return sum(sc.kind == "inclinometer" for sc in scs) if cfg.gyro.enabled else 0
 
 
 def randomised_sensors(cfg: SensorsConfig, chain: Chain, rng: np.random.Generator) -> SensorParams:
@@ -103,19 +116,27 @@ def randomised_sensors(cfg: SensorsConfig, chain: Chain, rng: np.random.Generato
     )
     spread = cfg.random.latency_spread_s
     latency = np.maximum(p.latency_s + rng.uniform(-spread, spread, chain.n), 0.0)
-    return replace(p, offset=rng.uniform(ranges[:, 0], ranges[:, 1]), latency_s=latency)
+    p = replace(p, offset=rng.uniform(ranges[:, 0], ranges[:, 1]), latency_s=latency)
+    if len(p.gyro_bias):  # drawn last, and only with gyros, so that a seed keeps its other draws
+        lo, hi = np.radians(cfg.gyro.bias_range_deg_s)
+        p = replace(p, gyro_bias=rng.uniform(lo, hi, len(p.gyro_bias)))
+    return p
 
 
 @dataclass(frozen=True)
 class SensorState:
-    """filtered: each sensor's low-pass output (n,); history: (M, n) ring buffer of past filter
-    outputs, head: next write index; points: (2, I, 3) the inclinometer points' last two positions
-    (for their acceleration)."""
+    """filtered: each channel's low-pass output (n + G,); history: (M, n + G) ring buffer of past
+    filter outputs, head: next write index; points: (2, I, 3) the inclinometer points' last two
+    positions (for their acceleration); axes: (2, I, 3) their links' last forward and up axes (for
+    the gyros' rate); gyro_bias: (G,) the gyros' biases now (rad/s); walks: bias-walk draws so far."""
 
     filtered: F64
     history: F64
     head: int
     points: F64
+    axes: F64
+    gyro_bias: F64
+    walks: int
 
 
 class JointSensors:
@@ -134,9 +155,24 @@ class JointSensors:
                           for j in self.incl_idx]
         except MountError as exc:
             raise SensorConfigError(f"sensors.joints: {exc}") from None
-        self.delay_steps = np.rint(params.latency_s / sample_s).astype(np.int64)
+        g: GyroConfig = cfg.gyro
+        self.gyros = len(params.gyro_bias)
+        if self.gyros not in (0, len(self.incl_idx)):
+            raise SensorConfigError(f"{self.gyros} gyro biases for {len(self.incl_idx)} inclinometers")
+        extra = np.ones(self.gyros)
+        # per channel: the n joint sensors, then the G gyros
+        self.lowpass_hz = np.concatenate([params.lowpass_hz, g.lowpass_hz * extra])
+        self.noise = np.concatenate(
+            [params.noise, np.radians(g.noise_density_deg_s_rthz) * np.sqrt(np.pi / 2 * g.lowpass_hz) * extra])
+        self.resolution = np.concatenate([params.resolution, np.radians(g.resolution_deg_s) * extra])
+        self.wrap = np.concatenate([self.incl, np.zeros(self.gyros, dtype=bool)])
+        self.walk = float(np.radians(g.bias_walk_deg_s_rts))
+        self.drift_seed = g.drift_seed
+        latency = np.concatenate([params.latency_s, g.latency_s * extra])
+        self.delay_steps = np.rint(latency / sample_s).astype(np.int64)
         self.depth = int(self.delay_steps.max()) + 1
-        self._cols = np.arange(chain.n)
+        self.channels = chain.n + self.gyros
+        self._cols = np.arange(self.channels)
         self._accel = params.accel_error[self.incl_idx]
 
     def true_values(self, joint_q: F64, link_q: F64, specific_force: F64 | None = None) -> F64:
@@ -149,13 +185,18 @@ class JointSensors:
 
     def initial_state(self, joint_q: F64, link_q: F64) -> SensorState:
         """Settled at rest at the given coordinates (n,)."""
-        val = self.true_values(joint_q[None], link_q[None])[0]
-        pts = np.array([t.frame(link_q[None])[2][0] for t in self.tilts]).reshape(-1, 3)
+        val = np.concatenate([self.true_values(joint_q[None], link_q[None])[0], np.zeros(self.gyros)])
+        frames = [t.frame(link_q[None]) for t in self.tilts]
+        pts = np.array([f[2][0] for f in frames]).reshape(-1, 3)
+        axes = np.array([[f[0][0], f[1][0]] for f in frames]).reshape(-1, 2, 3).transpose(1, 0, 2)
         return SensorState(
             filtered=val,
             history=np.repeat(val[None], self.depth, axis=0),
             head=0,
             points=np.stack([pts, pts]),
+            axes=axes,
+            gyro_bias=self.p.gyro_bias.copy(),
+            walks=0,
         )
 
     def step(self, state: SensorState, joint_trail: F64, link_trail: F64) -> SensorState:
@@ -163,31 +204,46 @@ class JointSensors:
         k = joint_trail.shape[0]
         h = self.sample_s
         force = None
-        points = state.points
+        points, axes, bias, walks = state.points, state.axes, state.gyro_bias, state.walks
+        x = np.empty((k, self.channels))
+        if self._accel.any() or self.gyros:
+            frames = [t.frame(link_trail) for t in self.tilts]
         if self._accel.any():
-            pts = np.stack([t.frame(link_trail)[2] for t in self.tilts], axis=1)  # (K, I, 3)
+            pts = np.stack([f[2] for f in frames], axis=1)  # (K, I, 3)
             seq = np.concatenate([state.points, pts], axis=0)
             acc = (seq[2:] - 2.0 * seq[1:-1] + seq[:-2]) / (h * h)
             acc[:, ~self._accel] = 0.0
             force = acc + np.array([0.0, 0.0, GRAVITY_M_S2])
             points = seq[-2:]
-        x = self.true_values(joint_trail, link_trail, force)
-        alpha = 1.0 - np.exp(-2.0 * np.pi * self.p.lowpass_hz * h)
+        x[:, : self.chain.n] = self.true_values(joint_trail, link_trail, force)
+        if self.gyros:
+            fwd = np.concatenate([state.axes[:1], np.stack([f[0] for f in frames], axis=1)])
+            up = np.concatenate([state.axes[1:], np.stack([f[1] for f in frames], axis=1)])
+            # ω·(forward × up) = (d forward/dt)·up, up taken midway through the step
+            x[:, self.chain.n:] = np.sum(np.diff(fwd, axis=0) / h * 0.5 * (up[1:] + up[:-1]), axis=2)
+            axes = np.stack([fwd[-1], up[-1]])
+            if self.walk > 0:
+                steps = np.random.default_rng([self.drift_seed, walks]).standard_normal((k, self.gyros))
+                bias = bias + self.walk * np.sqrt(h) * steps.sum(axis=0)
+                walks += 1
+        alpha = 1.0 - np.exp(-2.0 * np.pi * self.lowpass_hz * h)
         y = state.filtered
         hist = state.history.copy()
         head = state.head
         for i in range(k):
             # angles are filtered on their wrapped difference so that ±180° does not jump
             d = x[i] - y
-            d = np.where(self.incl, (d + np.pi) % (2 * np.pi) - np.pi, d)
+            d = np.where(self.wrap, (d + np.pi) % (2 * np.pi) - np.pi, d)
             y = y + alpha * d
             hist[head] = y
             head = (head + 1) % self.depth
-        return SensorState(filtered=y, history=hist, head=head, points=points)
+        return SensorState(filtered=y, history=hist, head=head, points=points, axes=axes,
+                           gyro_bias=bias, walks=walks)
 
     def read(self, state: SensorState, rng: np.random.Generator) -> F64:
-        """The readings (n,) the bus would deliver now: delayed, offset, noisy, quantised."""
+        """The readings (n + G,) the bus would deliver now: delayed, offset, noisy, quantised;
+        the joint sensors' first, then the gyros' (rad/s)."""
         last = (state.head - 1 - self.delay_steps) % self.depth
-        value = state.history[last, self._cols] + self.p.offset
-        value = value + self.p.noise * rng.standard_normal(self.chain.n)
-        return np.round(value / self.p.resolution) * self.p.resolution
+        value = state.history[last, self._cols] + np.concatenate([self.p.offset, state.gyro_bias])
+        value = value + self.noise * rng.standard_normal(self.channels)
+        return np.round(value / self.resolution) * self.resolution

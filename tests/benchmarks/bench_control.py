@@ -101,6 +101,7 @@ VARIANTS = {
     "bending 1.5 Hz, ζ 0.05": "mode-1.5hz",
     "no residual sensor bias": "no-bias",
     "MEMS inclinometers (acceleration error)": "mems",
+    "MEMS inclinometers + gyro fusion": "mems-fusion",
 }
 
 
@@ -113,16 +114,23 @@ def _variant(cfg: Config, name: str) -> Config:
         bending = bending.model_copy(update={"frequency_hz": 1.5, "damping_ratio": 0.05})
     sensors = dict(sim.sensors.joints)
     for joint, sc in sensors.items():
-        if name == "mems" and sc.kind == "inclinometer":
+        if name in ("mems", "mems-fusion") and sc.kind == "inclinometer":
             sensors[joint] = sc.model_copy(update={"acceleration_error": True})
         elif name == "no-bias":
             cal = control.estimator.joints[joint]
             key = "offset_m" if sc.kind == "draw_wire" else "offset_deg"
             sensors[joint] = sc.model_copy(update={key: getattr(cal, key)})
+    gyro = sim.sensors.gyro
+    if name == "mems-fusion":
+        gyro = gyro.model_copy(update={"enabled": True})
+        estimator = control.estimator.model_copy(update={
+            "fusion": control.estimator.fusion.model_copy(update={"enabled": True})})
+        control = control.model_copy(update={"estimator": estimator})
     if name == "no-online":
         control = control.model_copy(update={"identify": control.identify.model_copy(update={"online": False})})
     sim = sim.model_copy(update={"plant": sim.plant.model_copy(update={"bending": bending}),
-                                 "sensors": sim.sensors.model_copy(update={"joints": sensors})})
+                                 "sensors": sim.sensors.model_copy(update={"joints": sensors,
+                                                                           "gyro": gyro})})
     return dataclasses.replace(cfg, sim=sim, control=control)
 
 

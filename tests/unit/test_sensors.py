@@ -184,3 +184,98 @@ def test_inclinometer_keys_on_an_encoder_are_an_error() -> None:
                 }
             }
         )
+
+
+def gyro_sensors(cfg: Config, chain: Chain, **gyro: float) -> JointSensors:
+    """Ideal joint sensors with the rate gyros on (their parameters as shipped unless given)."""
+    sc = cfg.sim.sensors.model_copy(
+        update={"gyro": cfg.sim.sensors.gyro.model_copy(update={"enabled": True, **gyro})})
+    p = ideal(nominal_sensors(sc, chain))
+    if "bias_deg_s" in gyro:
+        p = replace(p, gyro_bias=np.full(2, np.radians(gyro["bias_deg_s"])))
+    return JointSensors(chain, sc, p, STEP)
+
+
+IDEAL_GYRO = {"noise_density_deg_s_rthz": 0.0, "bias_deg_s": 0.0, "bias_walk_deg_s_rts": 0.0,
+              "resolution_deg_s": 1e-9, "lowpass_hz": 1000.0, "latency_s": 0.0}
+
+
+def test_shipped_gyros_are_off_and_readings_keep_one_value_per_joint(
+    cfg: Config, chain: Chain, params: SensorParams
+) -> None:
+    assert not cfg.sim.sensors.gyro.enabled
+    sensors = JointSensors(chain, cfg.sim.sensors, params, STEP)
+    assert sensors.read(sensors.initial_state(Q0, Q0), np.random.default_rng(0)).shape == (8,)
+
+
+@settings(max_examples=15, deadline=None)
+@given(lift=st.floats(-0.3, 1.2), pitch=st.floats(-1.5, 1.5), v_lift=st.floats(-0.3, 0.3),
+       v_pitch=st.floats(-0.4, 0.4), v_slew=st.floats(-0.3, 0.3))
+def test_gyros_read_the_tilt_rate_of_their_links(
+    cfg: Config, chain: Chain, lift: float, pitch: float, v_lift: float, v_pitch: float,
+    v_slew: float
+) -> None:
+    """With the swing straight the gyros' side axes are horizontal: each reads d(tilt)/dt of its
+    inclinometer (the lift's = lift rate, the second boom's = lift + pitch rate), slewing aside."""
+    sensors = gyro_sensors(cfg, chain, **IDEAL_GYRO)
+    q = Q0.copy()
+    q[[LIFT, PITCH]] = lift, pitch
+    v = np.zeros(8)
+    v[[SLEW, LIFT, PITCH]] = v_slew, v_lift, v_pitch
+    s = sensors.initial_state(q, q)
+    trail = q + v * STEP * np.arange(1, 6)[:, None]
+    s = sensors.step(s, trail, trail)
+    rates = sensors.read(s, np.random.default_rng(0))[8:]
+    assert rates == pytest.approx([v_lift, v_lift + v_pitch], abs=1e-5)
+
+
+def test_gyro_reading_is_rate_plus_bias_with_its_noise_and_resolution(
+    cfg: Config, chain: Chain
+) -> None:
+    g = cfg.sim.sensors.gyro
+    sensors = gyro_sensors(cfg, chain, bias_walk_deg_s_rts=0.0, bias_deg_s=0.05)
+    s = sensors.initial_state(Q0, Q0)
+    rng = np.random.default_rng(1)
+    rates = np.degrees(np.array([sensors.read(s, rng)[8:] for _ in range(4000)]))
+    sigma = g.noise_density_deg_s_rthz * np.sqrt(np.pi / 2 * g.lowpass_hz)
+    assert rates.mean(axis=0) == pytest.approx([0.05, 0.05], abs=4 * sigma / np.sqrt(4000))
+    assert rates.std(axis=0) == pytest.approx([sigma, sigma], rel=0.1)
+    steps = rates / g.resolution_deg_s
+    assert np.allclose(steps, np.round(steps), atol=1e-6)
+
+
+def test_gyro_bias_walks_by_its_random_walk_and_repeats_for_a_seed(
+    cfg: Config, chain: Chain
+) -> None:
+    """After T seconds the bias has moved by about walk·√T (spread over seeds); one seed, one walk."""
+    walk, seconds = 0.01, 4.0
+    trail = np.repeat(Q0[None], 50, axis=0)  # 0.1 s of integration steps at rest
+
+    def bias_after(seed: int) -> np.ndarray:
+        sensors = gyro_sensors(cfg, chain, **{**IDEAL_GYRO, "bias_walk_deg_s_rts": walk,
+                                              "drift_seed": seed})
+        s = sensors.initial_state(Q0, Q0)
+        for _ in range(int(seconds / 0.1)):
+            s = sensors.step(s, trail, trail)
+        return np.degrees(s.gyro_bias)
+
+    moved = np.array([bias_after(seed) for seed in range(40)]).ravel()
+    assert moved.std() == pytest.approx(walk * np.sqrt(seconds), rel=0.3)
+    assert np.array_equal(bias_after(7), bias_after(7))
+
+
+def test_randomised_gyro_biases_come_from_their_range_and_leave_other_draws_alone(
+    cfg: Config, chain: Chain
+) -> None:
+    on = cfg.sim.sensors.model_copy(
+        update={"gyro": cfg.sim.sensors.gyro.model_copy(update={"enabled": True})})
+    a = randomised_sensors(on, chain, np.random.default_rng(5))
+    b = randomised_sensors(cfg.sim.sensors, chain, np.random.default_rng(5))
+    lo, hi = np.radians(on.gyro.bias_range_deg_s)
+    assert a.gyro_bias.shape == (2,) and np.all((lo <= a.gyro_bias) & (a.gyro_bias <= hi))
+    assert np.array_equal(a.offset, b.offset) and b.gyro_bias.shape == (0,)
+
+
+def test_a_gyro_bias_outside_its_range_is_an_error() -> None:
+    with pytest.raises(ValueError, match="bias_range_deg_s"):
+        SensorsConfig.model_validate({"gyro": {"bias_deg_s": 0.5, "bias_range_deg_s": [-0.1, 0.1]}})
