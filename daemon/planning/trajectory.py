@@ -195,7 +195,9 @@ def solve_joints(solver: IKSolver, path: SprayPath, frame: TunnelFrame, cfg: Tra
             sequential += 1
         q = solver.smooth_path(P, D, q)
         if clear is not None:
-            q = solver.smooth_path(P, D, solver.clear_path(P, D, q, clear))
+            q = _clear_from_neighbours(solver, P, D, solver.clear_path(P, D, q, clear), chunks,
+                                       clear, cfg.link_clearance_m)
+            q = solver.smooth_path(P, D, q)
     else:
         prev = start
         for c in chunks:
@@ -210,6 +212,36 @@ def solve_joints(solver: IKSolver, path: SprayPath, frame: TunnelFrame, cfg: Tra
     good = q[ok]
     step = np.max(np.abs(np.diff(good, axis=0)), axis=0) if len(good) > 1 else np.zeros(chain.n)
     return JointPath(q, ok, list(reason), step, batched, sequential)
+
+
+def _clear_from_neighbours(solver: IKSolver, P: F64, D: F64, q_path: F64,
+                           chunks: list[NDArray[np.int64]], clear: Clearance, limit_m: float,
+                           rounds: int = 2) -> F64:
+    """Points whose links still come nearer the rock than ``limit_m`` (the checked clearance),
+    solved again with the clearance goal from the nearest clear posture of the same arc.
+
+    The clearance goal only descends from where a posture is: a posture whose link has gone deep
+    behind the rock (the second boom through the crown near the boom) has no way out nearby, while
+    a neighbour a few points along the arc reaches almost the same target clear of it. A new
+    solution is kept where it converged and is clearer; each round starts from the last."""
+    q = np.array(q_path, dtype=float, copy=True)
+    ok = ~np.isnan(q[:, 0])
+    gap = np.full(len(q), np.inf)
+    for _ in range(rounds):
+        gap[ok] = clear.gap(q[ok])
+        bad = ok & (gap < limit_m)
+        seeds = q.copy()
+        for c in chunks:
+            good, b = c[ok[c] & ~bad[c]], c[bad[c]]
+            if good.size and b.size:
+                seeds[b] = q[good[np.argmin(np.abs(b[:, None] - good[None, :]), axis=1)]]
+        todo = np.flatnonzero(bad & np.any(seeds != q, axis=1))
+        if todo.size == 0:
+            break
+        res = solver.redundant.solve(P[todo], D[todo], seeds[todo], clearance=clear)
+        better = res.converged & (clear.gap(res.q) > gap[todo])
+        q[todo[better]] = res.q[better]
+    return q
 
 
 def _segments(chain: Chain, q: F64, sample_m: float) -> tuple[F64, NDArray[np.int64]]:

@@ -178,3 +178,28 @@ def test_bad_input_gets_a_clear_error(surface: TargetSurface, solver: IKSolver,
         plan_spray(low, solver, spray(short, target={"min_height_m": 0.5}))
     with pytest.raises(PlanningError, match="fill_overbreak needs a design profile"):
         plan_spray(surface, solver, spray(short, target={"fill_overbreak": True}))
+
+
+def test_postures_through_an_obstacle_are_solved_again_from_clear_neighbours(
+        solver: IKSolver, plan: Plan, chain: Chain) -> None:
+    """A block around the main boom's head at three points of an arc (its postures go through
+    it): those are solved again with the clearance goal from the nearest clear posture of the
+    arc, come out clearer and still on their targets; the clear postures are left alone."""
+    from daemon.kinematics.clearance import Clearance
+    from daemon.planning.trajectory import _chunks, _clear_from_neighbours
+
+    P, D, q = plan.path.positions, plan.path.directions, plan.joints.q
+    heads = chain.frames(q[40:43])[:, 5, :3, 3]
+    grid = np.stack(np.meshgrid(*[np.linspace(-0.1, 0.1, 5)] * 3), -1).reshape(-1, 3)
+    block = (heads[:, None, :] + grid[None]).reshape(-1, 3)
+    clear = Clearance(chain, block, np.tile([0.0, 0.0, -1.0], (len(block), 1)), 0.125, voxel_m=0.02)
+    before = clear.gap(q)
+    bad = before < 0.1
+    assert bad[40:43].all() and not bad.all()
+    out = _clear_from_neighbours(solver, P, D, q, _chunks(plan.path.arc), clear, 0.1)
+    after = clear.gap(out)
+    assert np.all(after[bad] > before[bad])
+    np.testing.assert_array_equal(out[~bad], q[~bad])
+    tip, axis = chain.nozzle(out[bad])
+    assert np.max(np.linalg.norm(tip - P[bad], axis=1)) < 0.01
+    assert np.min(np.sum(axis * D[bad], axis=1)) > np.cos(np.radians(1.0))
