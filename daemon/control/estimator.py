@@ -15,7 +15,11 @@ filters, and each inclinometer joint runs a complementary filter (:func:`fuse`):
 rate integrated, pulled towards the inclinometer's angle below the crossover 1/τ, with the gyro's
 bias estimated by the same loop (ωn = 1/τ). A MEMS inclinometer's acceleration error, fast, is
 thereby rejected, and a constant gyro bias leaves no steady error. Its output replaces the
-inclinometer angle below.
+inclinometer angle below. The slow part of the acceleration error (a boom speeding up for half a
+second, an arc's centripetal acceleration) would pass the crossover: with
+``compensate_acceleration`` the sensor points' acceleration, from the velocities the gyros and
+encoders give (not from the fused angles, which would close a loop through the inclinometer), is
+taken out of the inclinometer tilts first.
 
 Each joint then runs an α-β tracking filter (the steady-state Kalman filter of a constant-velocity
 model: no lag on ramps) and its reading's known latency is made up by extrapolating along the
@@ -34,6 +38,7 @@ from daemon.kinematics.chain import F64, Chain
 from daemon.kinematics.geometry import wrap_angle
 
 _EPS = 1e-6
+GRAVITY_M_S2 = 9.80665
 
 
 class EstimatorConfigError(ValueError):
@@ -73,12 +78,16 @@ def fuse(state: FusionState, angle: F64, rate: F64, dt: float, kp: F64, ki: F64,
 class EstimatorState:
     """filtered: the α-β filter's position (at the readings' time) and velocity; measured: the last
     joint positions solved from the readings (the next Newton start); fusion: the gyro fusion of
-    the inclinometer joints (None without gyros)."""
+    the inclinometer joints (None without gyros); point_velocity (I, 3): the inclinometer points'
+    velocity from the gyros and encoders, accel (I, 3): its low-passed rate of change, the points'
+    acceleration (None unless compensated)."""
 
     position: F64
     velocity: F64
     measured: F64
     fusion: FusionState | None = None
+    point_velocity: F64 | None = None
+    accel: F64 | None = None
 
 
 class Estimator:
@@ -109,7 +118,7 @@ class Estimator:
         self.incl_idx = np.flatnonzero(self.incl)
         try:
             self.tilts = [Tilt.mounted(chain, str(js[j].link), str(js[j].forward_axis),
-                                       str(js[j].up_axis)) for j in self.incl_idx]
+                                       str(js[j].up_axis), js[j].position_m) for j in self.incl_idx]
         except MountError as exc:
             raise EstimatorConfigError(f"estimator.joints: {exc}") from None
         self._probe = np.zeros((len(self.incl_idx) + 1, chain.n))
@@ -119,6 +128,8 @@ class Estimator:
         self.kp = np.full(self.gyros, 2.0 * fc.damping_ratio / fc.time_constant_s)
         self.ki = np.full(self.gyros, 1.0 / fc.time_constant_s**2)
         self.lag = np.zeros(self.gyros)
+        self.compensate = fc.compensate_acceleration and self.gyros > 0
+        self.accel_filter_s = fc.acceleration_filter_s
         if self.gyros:
             # the fused joints' angle is as old as the gyro's: latency made up, and the
             # inclinometer's extra age taken out in the filter
@@ -180,6 +191,20 @@ class Estimator:
             out = np.asarray(np.linalg.lstsq(square, rhs, rcond=None)[0], dtype=float)
         return out
 
+    def point_velocity(self, q: F64, v: F64) -> F64:
+        """The inclinometer points' velocity (I, 3) at posture q (n,), joints moving at v (n,)."""
+        h = 1e-3  # s: a central difference along the motion
+        rows = np.stack([q + h * v, q - h * v])
+        ends = [t.frame(rows)[2] for t in self.tilts]
+        return np.stack([(p[0] - p[1]) / (2 * h) for p in ends])
+
+    def acceleration_error(self, q: F64, accel: F64) -> F64:
+        """What a MEMS inclinometer's tilt (I,) reads beyond gravity's at posture q (n,) while its
+        point accelerates by ``accel`` (I, 3): it senses accel + g·ẑ."""
+        force = accel + np.array([0.0, 0.0, GRAVITY_M_S2])
+        return np.array([t.angle(q[None], force[i:i + 1])[0] - t.gravity_angle(q[None])[0]
+                         for i, t in enumerate(self.tilts)])
+
     def _checked(self, readings: F64) -> F64:
         r = np.asarray(readings, dtype=float)
         if r.shape != (self.channels,) or not np.isfinite(r).all():
@@ -197,8 +222,11 @@ class Estimator:
         fusion = None
         if self.gyros:
             fusion = FusionState(angle=q[self.incl_idx].copy(), bias=np.zeros(self.gyros))
+        still = accel = None
+        if self.compensate:
+            still, accel = np.zeros((self.gyros, 3)), np.zeros((self.gyros, 3))
         self.state = EstimatorState(position=q, velocity=np.zeros(self.chain.n), measured=q,
-                                    fusion=fusion)
+                                    fusion=fusion, point_velocity=still, accel=accel)
         return JointState(q=q.copy(), v=np.zeros(self.chain.n))
 
     def update(self, readings: F64, dt: float) -> JointState:
@@ -208,6 +236,9 @@ class Estimator:
         r = self._checked(readings)
         s = self.state
         n = self.chain.n
+        if s.accel is not None:
+            r = r.copy()
+            r[self.incl_idx] -= self.acceleration_error(s.position, s.accel)
         measured = self.joints_from_readings(r[:n], s.measured, self.cfg.newton_iterations)
         z = measured
         fusion = s.fusion
@@ -221,6 +252,15 @@ class Estimator:
         resid = np.where(self.chain.revolute, wrap_angle(resid), resid)
         position = predicted + self.alpha * resid
         velocity = s.velocity + (self.beta / dt) * resid
+        u, accel = s.point_velocity, s.accel
+        if u is not None and accel is not None and fusion is not None:
+            # from the gyros, not the fused angles: an acceleration taken from the estimate it
+            # corrects would close a loop through the inclinometer
+            moving = velocity.copy()
+            moving[self.incl_idx] = rate - fusion.bias
+            u_now = self.point_velocity(position, moving)
+            accel = accel + dt / (self.accel_filter_s + dt) * ((u_now - u) / dt - accel)
+            u = u_now
         self.state = EstimatorState(position=position, velocity=velocity, measured=measured,
-                                    fusion=fusion)
+                                    fusion=fusion, point_velocity=u, accel=accel)
         return JointState(q=position + velocity * self.latency, v=velocity.copy())

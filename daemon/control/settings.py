@@ -40,6 +40,9 @@ class JointEstimateConfig(StrictModel):
     link: str | None = Field(None, description="inclinometer: the link it sits on")
     forward_axis: AxisName | None = None
     up_axis: AxisName | None = None
+    position_m: float = Field(
+        0.0, ge=-20.0, le=20.0,
+        description="inclinometer: distance from the frame origin along forward_axis (lever arm)")
     offset_deg: float | None = Field(None, ge=-10.0, le=10.0, description="calibrated zero offset")
     offset_m: float | None = Field(None, ge=-0.1, le=0.1, description="calibrated zero offset")
     latency_s: float = Field(
@@ -69,9 +72,10 @@ def _enc(offset: float, latency: float = 0.0058) -> JointEstimateConfig:
                                beta=0.05)
 
 
-def _incl(link: str, up: AxisName, offset: float) -> JointEstimateConfig:
+def _incl(link: str, up: AxisName, position: float, offset: float) -> JointEstimateConfig:
     return JointEstimateConfig(sensor="inclinometer", link=link, forward_axis="+z", up_axis=up,
-                               offset_deg=offset, latency_s=0.018, alpha=0.4, beta=0.03)
+                               position_m=position, offset_deg=offset, latency_s=0.018, alpha=0.4,
+                               beta=0.03)
 
 
 def _wire(offset: float) -> JointEstimateConfig:
@@ -80,8 +84,8 @@ def _wire(offset: float) -> JointEstimateConfig:
 
 
 def _reference_estimates() -> dict[str, JointEstimateConfig]:
-    return {"slew": _enc(0.30), "lift": _incl("lift", "+x", 0.85), "tele1": _wire(0.0030),
-            "pitch": _incl("tele2", "-y", -0.45), "swing": _enc(0.20), "tele2": _wire(0.0020),
+    return {"slew": _enc(0.30), "lift": _incl("lift", "+x", 3.0, 0.85), "tele1": _wire(0.0030),
+            "pitch": _incl("tele2", "-y", -1.0, -0.45), "swing": _enc(0.20), "tele2": _wire(0.0020),
             "roll": _enc(-1.20, 0.0058), "tilt": _enc(0.60, 0.0058)}
 
 
@@ -98,6 +102,11 @@ class FusionConfig(StrictModel):
     latency_s: float = Field(
         0.008, ge=0.0, le=0.2,
         description="gyro latency plus its filter's delay: the fused angle's, made up by extrapolation")
+    compensate_acceleration: bool = Field(
+        False, description="MEMS inclinometers: take the estimated motion's acceleration out of their tilt")
+    acceleration_filter_s: float = Field(
+        0.018, ge=0.0, le=5.0,
+        description="low-pass of that acceleration: the inclinometer's own delay (latency + filter)")
 
 
 class EstimatorConfig(StrictModel):

@@ -124,7 +124,8 @@ def _variant(cfg: Config, name: str) -> Config:
     if name == "mems-fusion":
         gyro = gyro.model_copy(update={"enabled": True})
         estimator = control.estimator.model_copy(update={
-            "fusion": control.estimator.fusion.model_copy(update={"enabled": True})})
+            "fusion": control.estimator.fusion.model_copy(update={"enabled": True,
+                                                                  "compensate_acceleration": True})})
         control = control.model_copy(update={"estimator": estimator})
     if name == "no-online":
         control = control.model_copy(update={"identify": control.identify.model_copy(update={"online": False})})

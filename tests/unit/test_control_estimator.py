@@ -170,9 +170,10 @@ def test_a_bending_oscillation_in_the_inclinometer_is_attenuated_by_the_crossove
     assert left <= 1.2 * KP[0] / (2 * np.pi * 2.0)
 
 
-def fused_cfg(cfg: Config, chain: Chain, sensors: JointSensors) -> Estimator:
+def fused_cfg(cfg: Config, chain: Chain, sensors: JointSensors, compensate: bool = False) -> Estimator:
     est = calibrated(cfg, chain, sensors)
-    fusion = est.cfg.fusion.model_copy(update={"enabled": True, "latency_s": 0.0})
+    fusion = est.cfg.fusion.model_copy(
+        update={"enabled": True, "latency_s": 0.0, "compensate_acceleration": compensate})
     return Estimator(chain, est.cfg.model_copy(update={"fusion": fusion}))
 
 
@@ -214,12 +215,15 @@ def test_fusion_rejects_the_mems_acceleration_error_of_a_lift_start(cfg: Config,
     """The lift accelerates at 0.5 rad/s² for 0.3 s, then runs at 0.15 rad/s: a MEMS inclinometer
     3 m out reads about rα/g = 9° off meanwhile, and rω²/g = 0.4° off at speed. Read directly,
     the lift estimate errs by several degrees; fused with the gyro (real noise and 0.05 °/s bias)
-    by under a third of that: a 0.3 s acceleration is not short against the 2 s crossover."""
+    by under a third of that (a 0.3 s acceleration is not short against the 2 s crossover); with
+    the acceleration compensated as well, by under a twentieth (what is left comes from the
+    instants the acceleration steps: the compensation sees them through the gyro's 8 ms and its
+    own 18 ms filter, this inclinometer at once)."""
     rng = np.random.default_rng(0)
 
-    def worst(fusion: bool) -> float:
+    def worst(fusion: bool, compensate: bool = False) -> float:
         sim = mems_gyro_sensors(cfg, chain, mems=True)
-        est = fused_cfg(cfg, chain, sim) if fusion else calibrated(cfg, chain, sim)
+        est = fused_cfg(cfg, chain, sim, compensate) if fusion else calibrated(cfg, chain, sim)
         q = Q0.copy()
         s = sim.initial_state(q, q)
         est.reset(sim.read(s, rng)[: est.channels], q)
@@ -236,9 +240,30 @@ def test_fusion_rejects_the_mems_acceleration_error_of_a_lift_start(cfg: Config,
             errs.append(js.q[LIFT] - q[LIFT])
         return float(np.degrees(np.max(np.abs(errs))))
 
-    raw, fused = worst(False), worst(True)
+    raw, fused, compensated = worst(False), worst(True), worst(True, True)
     assert raw > 3.0
     assert fused < raw / 3
+    assert compensated < raw / 20
+
+
+def test_predicted_acceleration_error_is_what_the_mems_inclinometer_reads(
+    cfg: Config, chain: Chain
+) -> None:
+    """The estimator's model of the MEMS error (tilt under accel + g·ẑ at its lever arm) equals
+    the simulated sensor's, the lever arms in control.toml being the ones in sim.toml."""
+    sim = mems_gyro_sensors(cfg, chain, mems=True)
+    est = fused_cfg(cfg, chain, sim, True)
+    q = Q0.copy()
+    q[SWING] = 0.4
+    accel = np.array([[0.5, -0.3, 1.0], [-1.0, 0.8, 0.4]])
+    g = np.array([0.0, 0.0, 9.80665])
+    truth = sim.true_values(q[None], q[None], (accel + g)[None])[0] - sim.true_values(q[None], q[None])[0]
+    assert est.acceleration_error(q, accel) == pytest.approx(truth[[LIFT, PITCH]], abs=1e-12)
+    p_sim = np.array([t.frame(q[None])[2][0] for t in sim.tilts])
+    v = np.zeros(8)
+    v[LIFT] = 0.2
+    p_next = np.array([t.frame((q + v * 1e-6)[None])[2][0] for t in sim.tilts])
+    assert est.point_velocity(q, v) == pytest.approx((p_next - p_sim) / 1e-6, abs=1e-5)
 
 
 def test_fusion_without_gyro_readings_is_an_error(cfg: Config, chain: Chain, sensors: JointSensors) -> None:
