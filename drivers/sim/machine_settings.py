@@ -176,7 +176,7 @@ class SensorConfig(StrictModel):
     )
     acceleration_error: bool = Field(
         False,
-        description="inclinometer: MEMS without gyro fusion, reads specific force, not gravity",
+        description="inclinometer: MEMS, reads specific force, not gravity (errs under acceleration)",
     )
 
     @model_validator(mode="after")

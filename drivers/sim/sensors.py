@@ -6,8 +6,8 @@ One sensor per joint, as on the real boom (paper §4, brief §5):
   ``forward_axis`` above the horizontal, measured in the plane of ``forward_axis`` and ``up_axis``
   (``atan2(f·forward, f·up)`` for the sensed specific force f), from the chain's link frames. It
   sees the boom's bending; the estimator has to turn absolute tilts into joint angles. A MEMS sensor
-  without gyro fusion reads specific force, gravity minus the sensor point's acceleration
-  (``acceleration_error``), and so errs while the boom accelerates;
+  reads specific force, gravity minus the sensor point's acceleration (``acceleration_error``),
+  and so errs while the boom accelerates (the gyros below let the estimator make up for it);
 - an **angle encoder** reads its joint's angle, a **draw-wire sensor** its telescope's extension;
 - a **rate gyro** ([sensors.gyro], switchable) beside each inclinometer reads its link's angular
   rate about the inclinometer's side axis s = forward × up, the axis the tilt turns about

@@ -8,6 +8,10 @@ simulated boom with the paper's fuzzy PID, plain PID and feedforward + fuzzy PID
    config/sim.toml (10 seeds, bending mode on), the same tuning for all. Baseline: the paper's
    fuzzy PID on the same plants and seeds; ratios are ff-fuzzy over fuzzy. Targets (issue 5) and
    the paper's real-machine figures are printed for reference.
+3. Sensitivity of ff-fuzzy on the nominal plant, seed 0, one change at a time; among them MEMS
+   inclinometers that read specific force (acceleration error) alone, and with the rate gyros of
+   config/sim.toml [sensors.gyro] fused by the estimator ([estimator.fusion], acceleration
+   compensated).
 
 Run: ``.venv/bin/python tests/benchmarks/bench_control.py [--quick]`` (quick: 3 seeds).
 """
