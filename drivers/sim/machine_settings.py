@@ -281,11 +281,13 @@ class SensorRandomConfig(StrictModel):
 
 class GyroConfig(StrictModel):
     """A single-axis MEMS rate gyro beside each inclinometer, on the same link: the angular rate
-    about the inclinometer's side axis (forward × up), the axis its tilt turns about. Defaults: an
-    industrial/automotive MEMS IMU gyro at its ±125 °/s range (BMI088 / ICM-42688 / ADIS16470
-    class data sheets: noise density 0.003–0.014 °/s/√Hz, in-run bias stability 2–10 °/h, zero-rate
-    offset ±0.5–3 °/s before and about ±0.05–0.1 °/s after a standstill zero-rate calibration,
-    16-bit output 0.004 °/s per LSB, digital low-pass 20–200 Hz)."""
+    about the inclinometer's side axis (forward × up), the axis its tilt turns about. Defaults: a
+    MEMS IMU gyro at its ±125 °/s range, from the data sheets of BMI160, BMI055, ICM-20602,
+    ICM-42688 (noise density 0.003–0.014 °/s/√Hz, bias stability 1.6–10 °/h, zero-rate offset
+    ±0.5–3 °/s typical, offset temperature drift 0.005–0.08 °/s/K, 0.004 °/s per LSB) and ADIS16448
+    (0.0135 °/s/√Hz). The residual bias after a zero-rate calibration at standstill, ±0.1 °/s, is
+    our estimate (the temperature drift over a few kelvin); the low-pass and latency are typical
+    settings, not data-sheet figures."""
 
     enabled: bool = Field(False, description="a gyro on every inclinometer-carrying link")
     noise_density_deg_s_rthz: float = Field(
