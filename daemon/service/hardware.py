@@ -51,8 +51,9 @@ class HardwareError(RuntimeError):
 
 @dataclass(frozen=True)
 class Readings:
-    """values (n,): sensor readings, SI, chain order; stamps (n,): hardware time (s) of each
-    value's last update; alive (n,): the node's heartbeat is being received."""
+    """values (n,) or (n + G,): sensor readings, SI, chain order, then the G gyros beside the
+    inclinometers (when fitted); stamps (n,): hardware time (s) of each joint's last update;
+    alive (n,): the node's heartbeat is being received."""
 
     values: F64
     stamps: F64

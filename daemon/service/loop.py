@@ -78,7 +78,9 @@ class Check(Protocol):
 
 
 def _names(chain: Chain, bad: np.ndarray) -> str:
-    return ", ".join(chain.names[j] for j in np.flatnonzero(bad))
+    """The joints (or, past the joints, the gyros beside the inclinometers) flagged in ``bad``."""
+    return ", ".join(chain.names[j] if j < chain.n else f"gyro {j - chain.n + 1}"
+                     for j in np.flatnonzero(bad))
 
 
 class StaleData:

@@ -15,8 +15,8 @@ from daemon.control.identify import OnlineGain
 from daemon.control.pid import JointController, Reference
 from daemon.kinematics.chain import F64, Chain
 from daemon.service.faults import AckRefused, FaultLatch
-from daemon.service.hardware import SimHardware
-from daemon.service.loop import ControlLoop, Motion
+from daemon.service.hardware import Readings, SimHardware
+from daemon.service.loop import ControlLoop, Motion, NotFinite, Sample
 
 DT = 0.01
 
@@ -211,3 +211,12 @@ def test_a_stop_before_the_runner_begins_still_ends_it(rig: Rig) -> None:
     rig.loop.stop()
     rig.loop.run(clock=clock, sleep=clock.sleep)
     assert rig.loop.stats.ticks == 0
+
+
+def test_a_nan_gyro_channel_is_named_not_an_index_error(chain: Chain) -> None:
+    values = np.zeros(chain.n + 2)
+    values[chain.n + 1] = np.nan
+    values[1] = np.inf
+    r = Readings(values, np.zeros(chain.n), np.ones(chain.n, bool))
+    msg = NotFinite(chain)(Sample(0.0, 0.0, r, None, None, True))
+    assert msg == f"sensor reading is not a number: {chain.names[1]}, gyro 2"
