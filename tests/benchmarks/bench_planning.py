@@ -56,6 +56,9 @@ class Timer:
         self.last = now
 
 
+_BEHIND_M = -1.0  # where the true rock handed to the planner starts (m from the boom)
+
+
 class TrueNormals:
     """The true rock's normals on a 2 cm grid, averaged over a Gaussian footprint of σ."""
 
@@ -177,8 +180,9 @@ def main() -> None:
           f"{wc.rock.roughness_sigma_m} m, heading {wc.heading_deg}°, grade {wc.grade_percent} %; "
           f"section {sc.target.length_m} m from {start} m ahead of the boom")
 
-    # 1. the true rock, sampled every 3.1 cm (the paper's voxel)
-    surf = surface_from_truth(truth, (s_lo, s_hi), 0.031)
+    # 1. the true rock, sampled every 3.1 cm (the paper's voxel), from behind the boom: the
+    # clearance check must see the crown the links pass under, not only the section
+    surf = surface_from_truth(truth, (_BEHIND_M, s_hi), 0.031)
     timer = Timer()
     plan = plan_spray(surf, solver, sc, on_step=timer)
     ref = report_plan("true rock (3.1 cm samples)", plan, world, chain, normals, timer, False, tol)
@@ -246,8 +250,8 @@ def main() -> None:
         print("the section at other distances from the boom (true rock; reachable and clear)")
         for ahead in (6.0, 9.0):
             v = spray(sc, target={"start_ahead_m": ahead})
-            s2 = surface_from_truth(truth, (ahead - 2.0, min(ahead + sc.target.length_m + 2.0,
-                                                             wc.face_station_m)), 0.031)
+            s2 = surface_from_truth(truth, (_BEHIND_M, min(ahead + sc.target.length_m + 2.0,
+                                                           wc.face_station_m)), 0.031)
             t0 = time.perf_counter()
             p = plan_spray(s2, solver, v)
             print(f"  {ahead:4.1f} m ahead: section {p.region.start:.2f}…{p.region.end:.2f} m, "
