@@ -14,8 +14,10 @@ Near the boom (sections less than about 9.5 m ahead) a posture chosen without re
 lifts the main boom towards the crown and sweeps the second boom through or along it. So the
 cleaned cloud is also handed to the IK as a clearance goal in its null space
 (``daemon.kinematics.clearance``): the links bend away from the rock while the nozzle stays on
-target. The clearance check (:class:`Obstacles`) still has the last word: postures that fail it
-become holes with the reason.
+target. A posture whose link is still through the rock after that (deep behind the crown, where
+the goal's descent has no way out) is solved once more from the nearest clear posture of its arc.
+The clearance check (:class:`Obstacles`) still has the last word: postures that fail it become
+holes with the reason.
 
 The joints of each run of reachable points are then smoothed along the pass in the redundant
 directions and put back on their targets (``IKSolver.smooth_path``), so the acceleration limits
