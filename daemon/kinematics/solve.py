@@ -19,7 +19,6 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.signal import savgol_filter
 
 from daemon.kinematics.chain import F64, Chain
 from daemon.kinematics.clearance import Clearance
@@ -380,6 +379,9 @@ class IKSolver:
                 continue
             run = q[a:b].copy()
             for _ in range(self.cfg.path_smooth_rounds):
+                # imported here: scipy.signal costs a second of start-up that `kin ik` never needs
+                from scipy.signal import savgol_filter
+
                 smooth = self.chain.clip(savgol_filter(run, w, 2, axis=0, mode="interp"))
                 res = self.polish.solve(P[a:b], D[a:b], smooth)
                 run = np.where(res.converged[:, None], res.q, run)
