@@ -50,7 +50,9 @@ def test_eigen_direction_finds_the_axis_whatever_its_heading(yaw: float, pitch: 
     axis = Rotation.from_euler("zy", [yaw, -pitch], degrees=True).apply([1.0, 0.0, 0.0])
     n = tunnel_normals(axis, 4000, seed)
     a = eigen_direction(n, np.ones(len(n)), 15.0, 4)
-    assert np.degrees(angle_between(a, axis * np.sign(a @ axis))) < 0.3
+    # 4,000 normals with 3° roughness and 10 % clutter: median error 0.10°, 99th percentile
+    # 0.26°, the worst of 2,000 seeds 0.37°; a broken estimate is degrees off
+    assert np.degrees(angle_between(a, axis * np.sign(a @ axis))) < 0.5
     assert a[0] > 0 or (abs(a[0]) < 1e-6 and a[1] > 0)  # points along +x
 
 
