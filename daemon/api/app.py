@@ -8,6 +8,7 @@ under /ui/, so they can never hide an /api route; / redirects there.
 
 from __future__ import annotations
 
+from collections.abc import Awaitable, Callable
 from pathlib import Path
 
 from fastapi import FastAPI, Request, status
@@ -36,6 +37,13 @@ def _detail(status_code: int, detail: str) -> JSONResponse:
     return JSONResponse({"detail": detail}, status_code=status_code)
 
 
+def _handler(status_code: int) -> Callable[[Request, Exception], Awaitable[JSONResponse]]:
+    async def handle(_: Request, exc: Exception) -> JSONResponse:
+        return _detail(status_code, str(exc))
+
+    return handle
+
+
 def create_app(service: Service, auth: Auth, hub: StatusHub, web_dir: Path | None = WEB_DIR) -> FastAPI:
     app = FastAPI(title="shotcrete", version=__version__, docs_url="/api/docs",
                   openapi_url="/api/openapi.json", redoc_url=None)
@@ -43,21 +51,11 @@ def create_app(service: Service, auth: Auth, hub: StatusHub, web_dir: Path | Non
     app.state.auth = auth
     app.state.hub = hub
 
-    @app.exception_handler(Refused)
-    async def refused(_: Request, exc: Refused) -> JSONResponse:
-        return _detail(status.HTTP_409_CONFLICT, str(exc))
-
-    @app.exception_handler(JobError)
-    async def job_error(_: Request, exc: JobError) -> JSONResponse:
-        return _detail(status.HTTP_409_CONFLICT, str(exc))
-
-    @app.exception_handler(InvalidRequest)
-    async def invalid(_: Request, exc: InvalidRequest) -> JSONResponse:
-        return _detail(status.HTTP_422_UNPROCESSABLE_CONTENT, str(exc))
-
-    @app.exception_handler(Unavailable)
-    async def unavailable(_: Request, exc: Unavailable) -> JSONResponse:
-        return _detail(status.HTTP_503_SERVICE_UNAVAILABLE, str(exc))
+    # the service's refusals, each one line in ``detail`` with its status
+    for exc_type, code in ((Refused, status.HTTP_409_CONFLICT), (JobError, status.HTTP_409_CONFLICT),
+                           (InvalidRequest, status.HTTP_422_UNPROCESSABLE_CONTENT),
+                           (Unavailable, status.HTTP_503_SERVICE_UNAVAILABLE)):
+        app.add_exception_handler(exc_type, _handler(code))
 
     @app.exception_handler(RequestValidationError)
     async def validation(_: Request, exc: RequestValidationError) -> JSONResponse:

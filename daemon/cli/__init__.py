@@ -37,8 +37,7 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"shotcrete {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    names = list(dict.fromkeys(COMMANDS.values())) if argv is None else _modules(argv)
-    for name in names:
+    for name in _modules(argv or []):
         importlib.import_module(name).register(sub)
     return parser
 
