@@ -229,8 +229,8 @@ def _clear_from_neighbours(solver: IKSolver, P: F64, D: F64, q_path: F64,
     q = np.array(q_path, dtype=float, copy=True)
     ok = ~np.isnan(q[:, 0])
     gap = np.full(len(q), np.inf)
+    gap[ok] = clear.gap(q[ok])
     for _ in range(rounds):
-        gap[ok] = clear.gap(q[ok])
         bad = ok & (gap < limit_m)
         seeds = q.copy()
         for c in chunks:
@@ -241,8 +241,10 @@ def _clear_from_neighbours(solver: IKSolver, P: F64, D: F64, q_path: F64,
         if todo.size == 0:
             break
         res = solver.redundant.solve(P[todo], D[todo], seeds[todo], clearance=clear)
-        better = res.converged & (clear.gap(res.q) > gap[todo])
+        new_gap = clear.gap(res.q)
+        better = res.converged & (new_gap > gap[todo])
         q[todo[better]] = res.q[better]
+        gap[todo[better]] = new_gap[better]
     return q
 
 
