@@ -19,8 +19,7 @@ removed objects cleared from the floor) → the centreline refitted on the clean
 :class:`ScanResult` holds, in the base frame: the kept surface ``points`` with inward unit
 ``normals`` and ``part`` (0 lining: walls, crown, arches, mesh; 1 floor; 2 face), ``steel``
 (the lining points on a found steel arch, see daemon/perception/arches.py; None where arches
-were not looked for), ``obstacles`` (the removed objects' points: what the boom keeps clear of),
-the points'
+were not looked for), the points'
 ``station``/``angle``/``radius`` on ``centreline`` (a :class:`~daemon.perception.centreline.
 Centreline`: ``coords(points)`` and ``point(station, angle, radius)`` parametrise any point),
 ``axis_point``/``axis_direction`` (the centreline at the median station of the lining and its
@@ -84,9 +83,6 @@ class ScanResult:
     voxel_of_input: I64
     arches: tuple[ArchFit, ...] = ()  # steel arches found (base frame), marks of the design axis
     steel: NDArray[np.bool_] | None = None  # kept points on a found arch (flange and sides)
-    # the removed objects' points (duct, vehicles, people; downsampled, base frame): not surface,
-    # but what the boom must keep clear of
-    obstacles: F64 | None = None
 
     @property
     def station_range(self) -> tuple[float, float]:
@@ -363,5 +359,4 @@ def _process(points: F64, cfg: PerceptionConfig, design: DesignProfile, sensor: 
                       base_line.point(np.array([s_mid]))[0], axis_dir, slices, design, delta,
                       floor_normal, counts, dict(tm.timings), cls, voxel_of_input,
                       tuple(ArchFit(a.station, a.centre + origin, a.delta, a.used, a.coverage,
-                                    a.width) for a in arches), steel,
-                      q[cls == OBJECT].astype(np.float64) + origin)
+                                    a.width) for a in arches), steel)

@@ -76,9 +76,6 @@ class TargetSurface:
     face_station: float | None = None
     normals: F64 | None = None  # unit, into the tunnel; None: inward radial
     steel: Mask | None = None  # points on steel arches; None: none known
-    # what else the boom must keep clear of but not spray (the duct, a vehicle, people: perception's
-    # objects), (K, 3) base frame; None: nothing known
-    obstacles: F64 | None = None
     station: F64 = field(init=False)
     angle: F64 = field(init=False)
     radius: F64 = field(init=False)
@@ -92,12 +89,6 @@ class TargetSurface:
                                 "points")
         if not np.isfinite(self.floor_depth):
             raise PlanningError("target surface: the floor depth is not finite")
-        if self.obstacles is not None:
-            obs = np.asarray(self.obstacles, dtype=np.float64)
-            if obs.ndim != 2 or obs.shape[1] != 3 or not np.isfinite(obs).all():
-                raise PlanningError(f"target surface: obstacles must be finite (K, 3) points, got "
-                                    f"shape {obs.shape}")
-            object.__setattr__(self, "obstacles", obs)
         s, th, r = self.frame.coords(p)
         object.__setattr__(self, "points", p)
         object.__setattr__(self, "station", s)
@@ -118,19 +109,7 @@ class TargetSurface:
     def select(self, mask: Mask) -> TargetSurface:
         return TargetSurface(self.points[mask], self.frame, self.floor_depth, self.boom_station,
                              self.face_station, None if self.normals is None else self.normals[mask],
-                             None if self.steel is None else self.steel[mask], self.obstacles)
-
-    def clearance_cloud(self) -> tuple[F64, F64]:
-        """What the boom keeps clear of: the surface with its inward normals, and the obstacles
-        with normals towards the centreline (a link between an obstacle and the rock counts as
-        behind it and is pushed back towards the middle of the tunnel)."""
-        points, normals = self.points, self.inward_normals()
-        if self.obstacles is None or len(self.obstacles) == 0:
-            return points, normals
-        obs = self.obstacles
-        s_obs = self.frame.coords(obs)[0]
-        towards = unit(self.frame.point(s_obs) - obs)
-        return np.vstack([points, obs]), np.vstack([normals, towards])
+                             None if self.steel is None else self.steel[mask])
 
     def rock(self) -> TargetSurface:
         """The surface without its steel: what is sprayed at its own normal and stand-off."""

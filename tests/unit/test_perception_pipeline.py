@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.spatial import cKDTree
 
 from daemon.config import Config
 from daemon.kinematics.chain import Chain
@@ -78,13 +77,6 @@ def test_axis_centreline_and_cleaning_against_ground_truth(cfg: Config, scene: s
     assert c["input"] == len(points) and c["surface"] == len(r.points)
     assert c["removed_objects"] == int((r.voxel_class == OBJECT).sum())
     assert c["removed_noise"] == int((r.voxel_class == NOISE).sum())
-    # the removed objects stay as obstacles for the boom: most people's and the duct's points
-    # are within a voxel or two of one
-    assert r.obstacles is not None and len(r.obstacles) == c["removed_objects"]
-    tree = cKDTree(r.obstacles)
-    for name in ("person", "duct"):
-        d, _ = tree.query(points[labels == LABEL[name]])
-        assert np.mean(d < 0.15) > 0.9, name
 
 
 def test_result_parametrises_the_surface_and_its_normals_face_inward(cfg: Config, straight
