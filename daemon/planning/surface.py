@@ -19,6 +19,7 @@
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -107,9 +108,14 @@ class TargetSurface:
         return unit(centre - self.points)
 
     def select(self, mask: Mask) -> TargetSurface:
-        return TargetSurface(self.points[mask], self.frame, self.floor_depth, self.boom_station,
-                             self.face_station, None if self.normals is None else self.normals[mask],
-                             None if self.steel is None else self.steel[mask])
+        """The points in ``mask``; their tunnel coordinates are carried over, not recomputed
+        (the frame's ``coords`` costs more than the rest of a section's grid)."""
+        out = copy.copy(self)
+        object.__setattr__(out, "points", check_cloud(self.points[mask], "target surface"))
+        for name in ("normals", "steel", "station", "angle", "radius"):
+            value = getattr(self, name)
+            object.__setattr__(out, name, None if value is None else value[mask])
+        return out
 
     def rock(self) -> TargetSurface:
         """The surface without its steel: what is sprayed at its own normal and stand-off."""
