@@ -42,7 +42,12 @@ def spray_points(surface: TargetSurface, middles: F64, spacing: float) -> list[F
             out.append(np.zeros((0, 3)))
             continue
         _, ab = tb.query(pts[a_idx])  # nearest in b of each a
-        _, ba = ta.query(pts[b_idx])
+        # only the b points that are some a's nearest can be in a mutual pair: the others'
+        # nearest in a is never looked up (most of b lies farther from the plane than them)
+        hit = np.zeros(len(b_idx), dtype=bool)
+        hit[ab] = True
+        ba = np.full(len(b_idx), -1, dtype=np.int64)
+        ba[hit] = ta.query(pts[b_idx[hit]])[1]
         mutual = ba[ab] == np.arange(len(a_idx))
         pa, pb = pts[a_idx[mutual]], pts[b_idx[ab[mutual]]]
         t_m = tangents[k]
