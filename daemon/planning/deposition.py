@@ -141,16 +141,22 @@ def deposit(samples: Samples, cells: F64, normals: F64, cfg: DepositionConfig,
     pairs = cKDTree(aims).sparse_distance_matrix(cKDTree(cells), cfg.cutoff_sigma * sigma_max,
                                                  output_type="ndarray")
     i, j = pairs["i"], pairs["j"]
-    v = cells[j] - samples.positions[i]
-    h = np.einsum("kj,kj->k", v, samples.directions[i])
-    dist2 = np.einsum("kj,kj->k", v, v)
+    # per component on 1-D gathers (not (K, 3) temporaries): the pairs run to about a million
+    p, d, c = samples.positions.T, samples.directions.T, np.asarray(cells, dtype=float).T
+    v = [c[k][j] - p[k][i] for k in range(3)]
+    h = v[0] * d[0][i] + v[1] * d[1][i] + v[2] * d[2][i]
+    dist2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
     rho2 = np.maximum(dist2 - h * h, 0.0)
     sigma = footprint_sigma(cfg, h)
-    ray = v / np.sqrt(np.maximum(dist2, 1e-12))[:, None]
-    cos_inc = np.clip(-np.einsum("kj,kj->k", ray, normals[j]), 0.0, 1.0)
-    cos_proj = np.clip(-np.einsum("kj,kj->k", samples.directions[i], normals[j]), 0.0, 1.0)
+    # about half the pairs lie outside the cut-off of their own σ: they lay nothing
+    inside = np.flatnonzero((h > 0) & (rho2 < (cfg.cutoff_sigma * sigma) ** 2))
+    i, j, rho2, sigma, dist2 = i[inside], j[inside], rho2[inside], sigma[inside], dist2[inside]
+    v = [x[inside] for x in v]
+    n = [np.asarray(normals[:, k], dtype=float)[j] for k in range(3)]
+    inv = 1.0 / np.sqrt(np.maximum(dist2, 1e-12))
+    cos_inc = np.clip(-(v[0] * n[0] + v[1] * n[1] + v[2] * n[2]) * inv, 0.0, 1.0)
+    cos_proj = np.clip(-(d[0][i] * n[0] + d[1][i] * n[1] + d[2][i] * n[2]), 0.0, 1.0)
     kept = 1.0 - np.exp(-0.5 * cfg.cutoff_sigma ** 2)
     dens = np.exp(-0.5 * rho2 / sigma ** 2) / (2 * np.pi * sigma ** 2 * kept)
-    dens = np.where((h > 0) & (rho2 < (cfg.cutoff_sigma * sigma) ** 2), dens, 0.0)
     w = samples.volume[i] * dens * cos_proj * retained(cfg, normals[j], cos_inc)
     return np.bincount(j, weights=w, minlength=len(cells)).astype(np.float64)
