@@ -305,6 +305,15 @@ class SurfaceGrid:
         return self.position[mask], self.normal[mask], self.area[mask]
 
 
+def grid_points(frame: TunnelFrame, stations: F64, angles: F64, radius: F64) -> F64:
+    """``frame.point`` at (stations[i], angles[j], radius[i, j]) (S, A, 3), the frame evaluated
+    once per station instead of once per cell (it costs more than the rest of the grid)."""
+    c = frame.point(stations)
+    _, lat, up = frame.frame(stations)
+    return (c[:, None, :] + (radius * np.cos(angles))[..., None] * lat[:, None, :]
+            + (radius * np.sin(angles))[..., None] * up[:, None, :])
+
+
 def build_grid(surface: TargetSurface, s_range: tuple[float, float], cell_m: float,
                range_sigma_m: float, normal_sigma_m: float, protrusion_m: float = 0.1
                ) -> SurfaceGrid:
@@ -351,16 +360,16 @@ def build_grid(surface: TargetSurface, s_range: tuple[float, float], cell_m: flo
     # behind steel the rock is where its envelope bridges it: the layer there is laid on the rock
     # with the arch embedded in it
     r_range = np.where(np.isfinite(r_range) | (on_steel == 0), r_range, r_norm)
-    gs, ga = np.meshgrid(stations, angles, indexing="ij")
-    pos = surface.frame.point(gs, ga, np.nan_to_num(r_range, nan=r_ref))
+    frame = surface.frame
+    pos = grid_points(frame, stations, angles, np.nan_to_num(r_range, nan=r_ref))
     r0 = np.nan_to_num(r_norm, nan=r_ref)
-    pos_n = surface.frame.point(gs, ga, r0)
+    pos_n = grid_points(frame, stations, angles, r0)
     # tangents of the local planes (slopes per cell), by central differences of the frame
     h_s, h_a = 0.5 * cell_m, 0.5 * da
-    t_s = (surface.frame.point(gs + h_s, ga, r0 + 0.5 * g_s)
-           - surface.frame.point(gs - h_s, ga, r0 - 0.5 * g_s)) / cell_m
-    t_a = (surface.frame.point(gs, ga + h_a, r0 + 0.5 * g_a)
-           - surface.frame.point(gs, ga - h_a, r0 - 0.5 * g_a)) / da
+    t_s = (grid_points(frame, stations + h_s, angles, r0 + 0.5 * g_s)
+           - grid_points(frame, stations - h_s, angles, r0 - 0.5 * g_s)) / cell_m
+    t_a = (grid_points(frame, stations, angles + h_a, r0 + 0.5 * g_a)
+           - grid_points(frame, stations, angles - h_a, r0 - 0.5 * g_a)) / da
     nrm = np.cross(t_s, t_a)
     centre = surface.frame.point(stations)[:, None, :]
     nrm = np.where((np.sum(nrm * (centre - pos_n), axis=-1) < 0)[..., None], -nrm, nrm)
