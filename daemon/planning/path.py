@@ -18,6 +18,7 @@ and the move back is not sprayed.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -86,6 +87,9 @@ def _resample(values: list[F64], length: F64, step: float) -> list[F64]:
     return out
 
 
+_Aims = tuple[F64, F64, F64, F64]  # a run of points: stations, lining angles, aims, normals
+
+
 def slice_arcs(points: F64, station: float, grid: SurfaceGrid, local: LocalSurface,
                cfg: PathConfig, keep: F64 | None = None) -> list[Arc]:
     """The arcs (one per run without a long gap) on the middle plane at ``station`` from its
@@ -93,6 +97,12 @@ def slice_arcs(points: F64, station: float, grid: SurfaceGrid, local: LocalSurfa
     per bin; bins without any (a shadow in the scan, a plane with few points) take the grid's
     footprint-smoothed surface, and only where that is unknown too does the arc break. ``keep``
     (lining-angle intervals (J, 2)) limits the arcs to where spraying is needed."""
+    return _arcs([_aim_runs(points, station, grid, cfg, keep)], grid, local, cfg)[0]
+
+
+def _aim_runs(points: F64, station: float, grid: SurfaceGrid, cfg: PathConfig,
+              keep: F64 | None) -> list[_Aims]:
+    """The smoothed profile of :func:`slice_arcs` as runs of aim points with their normals."""
     frame = grid.frame
     c = frame.point(np.array(station))
     _, lat, up = frame.frame(np.array(station))
@@ -120,7 +130,7 @@ def slice_arcs(points: F64, station: float, grid: SurfaceGrid, local: LocalSurfa
                                    >= cfg.arc_min_height_m)
     if keep is not None:
         known &= ((th_bins[:, None] >= keep[:, 0]) & (th_bins[:, None] <= keep[:, 1])).any(axis=1)
-    arcs = []
+    runs = []
     sigma_bins = cfg.smoothing_m / cfg.profile_step_m
     for bins in _runs(known, int(np.ceil(cfg.max_gap_m / cfg.profile_step_m))):
         ok = known[bins]
@@ -136,13 +146,36 @@ def slice_arcs(points: F64, station: float, grid: SurfaceGrid, local: LocalSurfa
             continue
         idx = np.arange(len(bins))
         n = unit(np.column_stack([np.interp(idx, idx[good], n[good, k]) for k in range(3)]))
-        hit = _surface_hit(aim, n, st, th, grid, local, cfg)
-        nozzle = hit + cfg.standoff_m * n
-        length = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(nozzle, axis=0), axis=1))])
-        pos, hit_e, dirs, ang = _resample([nozzle, hit, -n, np.asarray(th, dtype=np.float64)],
-                                          length, cfg.point_spacing_m)
-        arcs.append(Arc(station, pos, unit(dirs), hit_e, ang))
-    return arcs
+        runs.append((st, th, aim, n))
+    return runs
+
+
+def _hits(runs: list[_Aims], grid: SurfaceGrid, local: LocalSurface, cfg: PathConfig
+          ) -> list[F64]:
+    """:func:`_surface_hit` of every run in one call (one neighbour search, not one per run)."""
+    if not runs:
+        return []
+    s, th, aim, n = (np.concatenate(part) for part in zip(*runs, strict=True))
+    hit = _surface_hit(aim, n, s, th, grid, local, cfg)
+    return np.split(hit, np.cumsum([len(run[0]) for run in runs])[:-1])
+
+
+def _arcs(planes: list[list[_Aims]], grid: SurfaceGrid, local: LocalSurface, cfg: PathConfig
+          ) -> list[list[Arc]]:
+    """Every plane's runs as arcs: stand-off along the normal from the surface hit, resampled."""
+    hits = iter(_hits([run for runs in planes for run in runs], grid, local, cfg))
+    out = []
+    for runs in planes:
+        arcs = []
+        for st, th, _aim, n in runs:
+            hit = next(hits)
+            nozzle = hit + cfg.standoff_m * n
+            length = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(nozzle, axis=0),
+                                                                     axis=1))])
+            pos, hit_e, dirs, ang = _resample([nozzle, hit, -n, th], length, cfg.point_spacing_m)
+            arcs.append(Arc(float(st[0]), pos, unit(dirs), hit_e, ang))
+        out.append(arcs)
+    return out
 
 
 def _surface_hit(aim: F64, n: F64, s: F64, th: F64, grid: SurfaceGrid, local: LocalSurface,
@@ -165,10 +198,9 @@ def _flip(arc: Arc) -> Arc:
                arc.angles[::-1])
 
 
-def _link(a: Arc, b: Arc, grid: SurfaceGrid, local: LocalSurface, cfg: PathConfig, m: int
-          ) -> tuple[F64, F64, F64]:
-    """m nozzle points between the end of arc a and the start of arc b, aimed like arc points:
-    stations and angles interpolated, normal from the grid, stand-off along it."""
+def _link(a: Arc, b: Arc, grid: SurfaceGrid, m: int) -> _Aims:
+    """m points between the end of arc a and the start of arc b, aimed like arc points:
+    stations and angles interpolated, normal from the grid (the stand-off along it follows)."""
     f = np.arange(1, m + 1) / (m + 1)
     s = a.station + f * (b.station - a.station)
     th = a.angles[-1] + f * (b.angles[0] - a.angles[-1])
@@ -178,8 +210,7 @@ def _link(a: Arc, b: Arc, grid: SurfaceGrid, local: LocalSurface, cfg: PathConfi
     n = np.where(known[:, None], n, fallback)
     aim = grid.frame.point(s, th, np.nan_to_num(grid.smooth_radius_at(s, th), nan=float(
         np.linalg.norm(a.surface[-1] - grid.frame.point(np.array(a.station))))))
-    hit = _surface_hit(aim, n, s, th, grid, local, cfg)
-    return hit + cfg.standoff_m * n, -n, hit
+    return s, th, aim, n
 
 
 def assemble(slices: list[list[Arc]], grid: SurfaceGrid, local: LocalSurface, cfg: PathConfig,
@@ -204,19 +235,24 @@ def assemble(slices: list[list[Arc]], grid: SurfaceGrid, local: LocalSurface, cf
     surf: list[F64] = []
     arc_id: list[NDArray[np.int64]] = []
     spray: list[NDArray[np.bool_]] = []
+    gaps = [float(np.linalg.norm(b.positions[0] - a.positions[-1]))
+            for a, b in itertools.pairwise(ordered)]
+    sprays = [cfg.serpentine and gap <= 2.0 * spacing + 1e-9 for gap in gaps]
+    count = [int(np.ceil(gap / cfg.point_spacing_m - 1e-9)) - 1 if on else 0
+             for gap, on in zip(gaps, sprays, strict=True)]
+    linked = [k for k in range(1, len(ordered)) if count[k - 1] > 0]
+    runs = [_link(ordered[k - 1], ordered[k], grid, count[k - 1]) for k in linked]
+    links = dict(zip(linked, zip(runs, _hits(runs, grid, local, cfg), strict=True), strict=True))
     for k, arc in enumerate(ordered):
         if k:
-            gap = float(np.linalg.norm(arc.positions[0] - pos[-1][-1]))
-            sprays = cfg.serpentine and gap <= 2.0 * spacing + 1e-9
-            m = int(np.ceil(gap / cfg.point_spacing_m - 1e-9)) - 1 if sprays else 0
-            spray[-1][-1] = sprays
-            if m > 0:
-                lp, ld, ls = _link(ordered[k - 1], arc, grid, local, cfg, m)
-                pos.append(lp)
-                dirs.append(ld)
-                surf.append(ls)
-                arc_id.append(np.full(m, -1))
-                spray.append(np.ones(m, bool))
+            spray[-1][-1] = sprays[k - 1]
+            if k in links:
+                (_s, _th, _aim, n), hit = links[k]
+                pos.append(hit + cfg.standoff_m * n)
+                dirs.append(-n)
+                surf.append(hit)
+                arc_id.append(np.full(len(hit), -1))
+                spray.append(np.ones(len(hit), bool))
         pos.append(arc.positions)
         dirs.append(arc.directions)
         surf.append(arc.surface)
@@ -231,6 +267,7 @@ def assemble(slices: list[list[Arc]], grid: SurfaceGrid, local: LocalSurface, cf
 def plan_path(spray_pts: list[F64], middles: F64, grid: SurfaceGrid, local: LocalSurface,
               cfg: PathConfig, spacing: float, keep: list[F64 | None] | None = None) -> SprayPath:
     """Arcs for every middle plane and the serpentine pass through them."""
-    slices = [slice_arcs(p, float(m), grid, local, cfg, None if keep is None else keep[k])
+    planes = [_aim_runs(p, float(m), grid, cfg, None if keep is None else keep[k])
               for k, (p, m) in enumerate(zip(spray_pts, middles, strict=True))]
+    slices = _arcs(planes, grid, local, cfg)
     return assemble(slices, grid, local, cfg, spacing)
