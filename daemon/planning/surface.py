@@ -164,7 +164,7 @@ class LocalSurface:
 
     def __init__(self, points: F64, sigma: float, k: int = 24):
         self.points = points
-        self.tree = cKDTree(points)
+        self.tree = cKDTree(points, balanced_tree=False)  # a median split builds twice as slowly
         self.sigma = sigma
         self.k = min(k, len(points))
 
