@@ -14,33 +14,92 @@ task's null space: the nozzle stays on its target while the boom bends away from
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
+from scipy.ndimage import distance_transform_edt
 from scipy.spatial import cKDTree
 
 from daemon.kinematics.chain import F64, REVOLUTE, Chain
+
+_CELL_M = 0.15  # cell of the distance grid that answers "no rock within the bound"
+_GRID_PAD_M = 1.5  # the grid reaches this far beyond the rock (bounds up to it less a diagonal)
+
+
+class RockCloud:
+    """Rock points (M, 3), thinned to one per ``voxel_m`` cell, with unit inward normals, and
+    nearest-point queries bounded to ``bound_m``.
+
+    Most queries (the boom inside the tunnel, metres from the rock) have no rock point within the
+    bound, and a KD-tree still walks deep into a tunnel-shaped shell to find that out (8–14 µs a
+    query beyond half a metre, against 2 µs near the rock). A Euclidean distance transform of the
+    occupied cells of a coarse grid answers those first: a point is at least its cell's distance
+    to the nearest occupied cell minus one cell diagonal from every rock point, so a point whose
+    cell is farther than the bound plus a diagonal is beyond the bound, exactly. ``grid``: the
+    distance grid (origin, distances) of a cloud these points are a subset of (its distances are
+    lower bounds for a subset too), instead of computing one."""
+
+    def __init__(self, points: ArrayLike, normals: ArrayLike, voxel_m: float, bound_m: float,
+                 grid: tuple[F64, F64] | None = None):
+        pts = np.asarray(points, dtype=float)
+        nrm = np.asarray(normals, dtype=float)
+        if pts.ndim != 2 or pts.shape[1:] != (3,) or nrm.shape != pts.shape or len(pts) == 0:
+            raise ValueError("the rock needs points and normals of the same shape (M, 3), "
+                             f"got {pts.shape} and {nrm.shape}")
+        cell = np.floor(pts / voxel_m).astype(np.int64)
+        cell -= cell.min(axis=0)
+        span = cell.max(axis=0) + 1
+        # one point per voxel, by a linear cell key (np.unique on rows sorts lexicographically, ~8× slower)
+        _, first = np.unique((cell[:, 0] * span[1] + cell[:, 1]) * span[2] + cell[:, 2], return_index=True)
+        self.points = pts[first]
+        self.normals = nrm[first] / np.linalg.norm(nrm[first], axis=1, keepdims=True)
+        self.tree = cKDTree(self.points)
+        self.bound = float(bound_m)
+        reach = self.bound + np.sqrt(3.0) * _CELL_M
+        if grid is None:
+            pad = int(np.ceil(_GRID_PAD_M / _CELL_M)) + 1
+            origin = self.points.min(axis=0) - pad * _CELL_M
+            cells = np.floor((self.points - origin) / _CELL_M).astype(np.int64)
+            empty = np.ones(cells.max(axis=0) + pad + 1, dtype=bool)
+            empty[cells[:, 0], cells[:, 1], cells[:, 2]] = False
+            grid = origin, distance_transform_edt(empty, sampling=_CELL_M).astype(np.float32)
+        if reach > _GRID_PAD_M:
+            raise ValueError(f"a search bound of {self.bound:.2f} m is beyond the distance grid's "
+                             f"padding ({_GRID_PAD_M - np.sqrt(3.0) * _CELL_M:.2f} m)")
+        self.grid = grid
+        self.origin = grid[0]
+        self.near = grid[1] < reach
+
+    def subset(self, voxel_m: float, bound_m: float) -> RockCloud:
+        """The same rock thinned to ``voxel_m`` with another search bound, sharing the distance grid."""
+        return RockCloud(self.points, self.normals, voxel_m, bound_m, self.grid)
+
+    def nearest(self, x: F64) -> tuple[F64, NDArray[np.int64]]:
+        """Distance (K,) to the nearest rock point of points x (K, 3), inf beyond the bound, and
+        its index (len(points) where beyond)."""
+        d = np.full(len(x), np.inf)
+        idx = np.full(len(x), len(self.points), dtype=np.int64)
+        c = np.floor((x - self.origin) / _CELL_M).astype(np.int64)
+        inside = np.all((c >= 0) & (c < np.array(self.near.shape)), axis=1)
+        cand = np.flatnonzero(inside)
+        cand = cand[self.near[c[cand, 0], c[cand, 1], c[cand, 2]]]
+        if cand.size:
+            d[cand], idx[cand] = self.tree.query(x[cand], distance_upper_bound=self.bound)
+        return d, idx
 
 
 class Clearance:
     """Rock points (M, 3) with unit inward normals (M, 3) that the links keep ``margin_m`` from."""
 
-    def __init__(self, chain: Chain, points: ArrayLike, normals: ArrayLike, margin_m: float,
-                 sample_m: float = 0.25, voxel_m: float = 0.1):
-        pts = np.asarray(points, dtype=float)
-        nrm = np.asarray(normals, dtype=float)
-        if pts.ndim != 2 or pts.shape[1:] != (3,) or nrm.shape != pts.shape or len(pts) == 0:
-            raise ValueError("clearance needs points and normals of the same shape (M, 3), "
-                             f"got {pts.shape} and {nrm.shape}")
+    def __init__(self, chain: Chain, rock: RockCloud, margin_m: float, sample_m: float = 0.25,
+                 voxel_m: float = 0.1):
+        """``rock``: the cloud, thinned again to ``voxel_m`` here (its distance grid is shared)."""
         if margin_m <= 0:
             raise ValueError(f"clearance margin must be positive, got {margin_m}")
-        _, first = np.unique(np.floor(pts / voxel_m).astype(np.int64), axis=0, return_index=True)
-        self.points = pts[first]
-        self.normals = nrm[first] / np.linalg.norm(nrm[first], axis=1, keepdims=True)
-        self.tree = cKDTree(self.points)
+        # a sample farther than this from every rock point counts as clear, even behind the rock:
+        # a link through the rock has samples nearer the surface where it crosses it
+        self.bound = max(4.0 * float(margin_m), 0.5)
+        self.rock = rock.subset(voxel_m, self.bound)
         self.chain = chain
         self.margin = float(margin_m)
-        # a sample behind the surface can be up to a link's thickness of rock away from its
-        # nearest surface point; beyond this it counts as clear
-        self.bound = max(4.0 * self.margin, 1.0)
         # samples per segment, by fraction along it, from the longest the segment can be
         F = chain.frames(np.stack([chain.lower, chain.upper]))[:, :, :3, 3]
         longest = np.linalg.norm(np.diff(F, axis=1), axis=2).max(axis=0)
@@ -72,14 +131,13 @@ class Clearance:
         """Signed clearance (S, N) of sample points (S, N, 3) and their rock normals (S, N, 3)."""
         S, N, _ = pts.shape
         flat = pts.reshape(-1, 3)
-        # bounded search: inside a tunnel-shaped shell an unbounded nearest search visits most of
-        # it; a sample with no rock point within the bound is simply clear
-        d, idx = self.tree.query(flat, distance_upper_bound=self.bound)
+        # a sample with no rock point within the bound is simply clear
+        d, idx = self.rock.nearest(flat)
         near = np.isfinite(d)
         s = np.full(len(flat), self.bound)
         nrm = np.zeros_like(flat)
-        nrm[near] = self.normals[idx[near]]
-        s[near] = np.einsum("ij,ij->i", flat[near] - self.points[idx[near]], nrm[near])
+        nrm[near] = self.rock.normals[idx[near]]
+        s[near] = np.einsum("ij,ij->i", flat[near] - self.rock.points[idx[near]], nrm[near])
         return s.reshape(S, N), nrm.reshape(S, N, 3)
 
     def gradient(self, q: F64) -> tuple[F64, F64]:

@@ -18,6 +18,7 @@ reason: a joint held at a limit, a singular posture, or out of reach.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -63,6 +64,10 @@ class RedundantIK:
         self.mobility = mobility
         self.scale = chain.range * mobility
         self.step_limit = np.where(chain.prismatic, cfg.max_step_m, cfg.max_step_rad) / self.scale
+        # 5-D targets without a clearance goal go through the compiled kernel (redundant_jit.py);
+        # False keeps them on the numpy path (the kernel's tests compare the two)
+        self.compiled = True
+        self._jit: tuple[Any, tuple[Any, ...]] | None = None
 
     def _task(self, q: F64, pt: F64, xt: F64, Rt: F64 | None) -> tuple[F64, F64, F64, F64]:
         """Task Jacobian in range units (N,m,n), error (N,m), position and angle errors.
@@ -123,6 +128,16 @@ class RedundantIK:
         if use_limits:
             seed = ch.clip(seed)
         n = pt.shape[0]
+        if Rt is None and use_limits and clearance is None and self.compiled:
+            if self._jit is None:
+                # imported on first use: numba takes ~0.5 s to import, which start-up should not pay
+                from daemon.kinematics import redundant_jit
+
+                self._jit = redundant_jit.solve_batch, redundant_jit.constants(self)
+            kernel, consts = self._jit
+            q, perr, aerr, iters, cond = kernel(np.ascontiguousarray(pt), np.ascontiguousarray(xt),
+                                                np.ascontiguousarray(seed), *consts)
+            return self._result(q, pt, perr, aerr, iters, cond)
         q = seed.copy()
         iters = np.zeros(n, dtype=np.int64)
         done = np.zeros(n, dtype=bool)
@@ -185,12 +200,18 @@ class RedundantIK:
             iters[act] = it + 1
             done[act[fin]] = True
         _, _, perr, aerr = self._task(q, pt, xt, Rt)
+        return self._result(q, pt, perr, aerr, iters)
+
+    def _result(self, q: F64, pt: F64, perr: F64, aerr: F64, iters: NDArray[np.int64],
+                cond: F64 | None = None) -> RedundantResult:
+        c = self.cfg
         converged = (perr < c.position_tol_m * 10) & (aerr < c.angle_tol_rad * 10)
-        cond = ch.conditioning(q, c.rotation_scale_m)
-        reason: list[str | None] = [None] * n
+        if cond is None:
+            cond = np.atleast_1d(self.chain.conditioning(q, c.rotation_scale_m))
+        reason: list[str | None] = [None] * len(q)
         for i in np.flatnonzero(~converged):
             reason[i] = self._why(q[i], pt[i], perr[i], aerr[i], cond[i])
-        return RedundantResult(q, converged, perr, aerr, np.atleast_1d(cond), iters, reason)
+        return RedundantResult(q, converged, perr, aerr, cond, iters, reason)
 
     def _why(self, q: F64, target: F64, perr: float, aerr: float, cond: float) -> str:
         ch = self.chain

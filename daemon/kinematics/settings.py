@@ -141,6 +141,9 @@ class IKConfig(StrictModel):
     def _pairs(self) -> IKConfig:
         if len(self.frozen_joints) != len(self.frozen_values):
             raise ValueError("frozen_joints and frozen_values must have the same length")
+        if self.path_smooth_window >= 3 and self.path_smooth_window % 2 == 0:
+            raise ValueError(f"path_smooth_window must be odd (a window centred on its point), "
+                             f"got {self.path_smooth_window}")
         return self
 
 

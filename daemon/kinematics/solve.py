@@ -379,14 +379,27 @@ class IKSolver:
                 continue
             run = q[a:b].copy()
             for _ in range(self.cfg.path_smooth_rounds):
-                # imported here: scipy.signal costs a second of start-up that `kin ik` never needs
-                from scipy.signal import savgol_filter
-
-                smooth = self.chain.clip(savgol_filter(run, w, 2, axis=0, mode="interp"))
+                smooth = self.chain.clip(savgol_quadratic(run, w))
                 res = self.polish.solve(P[a:b], D[a:b], smooth)
                 run = np.where(res.converged[:, None], res.q, run)
             q[a:b] = run
         return q
+
+def savgol_quadratic(x: F64, window: int) -> F64:
+    """Quadratic Savitzky-Golay smoothing of the rows of x (N, k) over an odd ``window`` ≤ N, the
+    first and last half-windows from the quadratic fitted to the first and last window (scipy's
+    ``savgol_filter(x, window, 2, axis=0, mode="interp")``; scipy.signal imports scipy.stats,
+    two seconds that a plan should not pay on its first call)."""
+    half = window // 2
+    V = np.vander(np.arange(-half, half + 1, dtype=float), 3, increasing=True)  # (w, 3)
+    fit = np.linalg.pinv(V)  # (3, w): window values -> quadratic coefficients
+    out = np.empty_like(x)
+    windows = np.lib.stride_tricks.sliding_window_view(x, window, axis=0)  # (N − w + 1, k, w)
+    out[half:len(x) - half] = windows @ fit[0]
+    out[:half] = V[:half] @ (fit @ x[:window])
+    out[len(x) - half:] = V[half + 1:] @ (fit @ x[-window:])
+    return out
+
 
 def _checked_path(positions: ArrayLike, directions: ArrayLike) -> tuple[F64, F64]:
     P = np.atleast_2d(np.asarray(positions, dtype=float))

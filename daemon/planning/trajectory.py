@@ -33,10 +33,9 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
 from daemon.kinematics.chain import Chain
-from daemon.kinematics.clearance import Clearance
+from daemon.kinematics.clearance import Clearance, RockCloud
 from daemon.kinematics.solve import IKSolver
 from daemon.planning.path import SprayPath
 from daemon.planning.settings import TrajectoryConfig
@@ -79,12 +78,9 @@ class Obstacles:
     normals, and the clearance of the nozzle and of points sampled along the boom's links."""
 
     def __init__(self, cloud: F64, normals: F64, cfg: TrajectoryConfig, voxel_m: float = 0.05):
-        _, first = np.unique(np.floor(cloud / voxel_m).astype(np.int64), axis=0, return_index=True)
-        self.points = cloud[first]
-        self.normals = normals[first]
-        self.tree = cKDTree(self.points)
         self.cfg = cfg
         self.bound = max(0.5, 2.0 * cfg.link_clearance_m, cfg.nozzle_clearance_m)
+        self.rock = RockCloud(cloud, normals, voxel_m, self.bound)
 
     def margins(self, chain: Chain, q: F64) -> tuple[F64, F64, NDArray[np.int64]]:
         """For joint rows q (N, n, no NaN): the nozzle tip's distance to the cloud (N,), the
@@ -92,15 +88,14 @@ class Obstacles:
         (capped at the search bound: farther is simply clear)."""
         n = len(q)
         tip, _ = chain.nozzle(q)
-        # bounded searches: inside a tunnel-shaped shell an unbounded nearest search visits most of it
-        d_tip, _ = self.tree.query(tip, distance_upper_bound=self.bound)
+        d_tip, _ = self.rock.nearest(tip)
         pts, link = _segments(chain, q, self.cfg.link_sample_m)
         flat = pts.reshape(-1, 3)
-        d, idx = self.tree.query(flat, distance_upper_bound=self.bound)
+        d, idx = self.rock.nearest(flat)
         near = np.isfinite(d)
         signed = np.full(len(flat), np.inf)
-        signed[near] = np.einsum("ij,ij->i", flat[near] - self.points[idx[near]],
-                                 self.normals[idx[near]])
+        signed[near] = np.einsum("ij,ij->i", flat[near] - self.rock.points[idx[near]],
+                                 self.rock.normals[idx[near]])
         behind = near & (signed < 0) & (-signed >= 0.7 * d)
         gap = np.minimum(np.where(behind, -d, d), self.bound).reshape(n, -1)
         worst = np.argmin(gap, axis=1)
@@ -152,8 +147,8 @@ def solve_joints(solver: IKSolver, path: SprayPath, frame: TunnelFrame, cfg: Tra
     angle = lining_angle(th)
     start = None if seed is None else np.asarray(seed, dtype=float)
     # the links keep a little more than the checked clearance, so that the check passes
-    clear = None if obstacles is None else Clearance(
-        chain, obstacles.points, obstacles.normals, _CLEARANCE_BUFFER * cfg.link_clearance_m)
+    clear = None if obstacles is None else Clearance(chain, obstacles.rock,
+                                                     _CLEARANCE_BUFFER * cfg.link_clearance_m)
     chunks = _chunks(path.arc)
     P, D = path.positions, path.directions
     batched = sequential = 0
@@ -192,13 +187,20 @@ def solve_joints(solver: IKSolver, path: SprayPath, frame: TunnelFrame, cfg: Tra
             end = nb[-1] if k > t else nb[0]
             prev = None if np.isnan(q[end, 0]) else q[end]
             flip = slice(None) if k > t else slice(None, None, -1)  # solve outwards from the neighbour
-            r = solver.solve_path(P[c][flip], D[c][flip], seed=prev, clearance=clear)
+            # no clearance goal here: the whole pass's clearance round below covers this arc too
+            r = solver.solve_path(P[c][flip], D[c][flip], seed=prev)
             q[c], reason[c] = r.q[flip], np.array(r.reason, dtype=object)[flip]
             sequential += 1
         q = solver.smooth_path(P, D, q)
         if clear is not None:
-            q = _clear_from_neighbours(solver, P, D, solver.clear_path(P, D, q, clear), chunks,
-                                       clear, cfg.link_clearance_m)
+            ok = ~np.isnan(q[:, 0])
+            gap = np.full(n, np.inf)
+            gap[ok] = clear.gap(q[ok])
+            near = np.flatnonzero(ok & (gap < clear.margin))
+            if near.size:
+                q[near] = solver.clear_path(P[near], D[near], q[near], clear)
+                gap[near] = clear.gap(q[near])
+            q = _clear_from_neighbours(solver, P, D, q, chunks, clear, cfg.link_clearance_m, gap=gap)
             q = solver.smooth_path(P, D, q)
     else:
         prev = start
@@ -218,18 +220,22 @@ def solve_joints(solver: IKSolver, path: SprayPath, frame: TunnelFrame, cfg: Tra
 
 def _clear_from_neighbours(solver: IKSolver, P: F64, D: F64, q_path: F64,
                            chunks: list[NDArray[np.int64]], clear: Clearance, limit_m: float,
-                           rounds: int = 2) -> F64:
+                           rounds: int = 2, gap: F64 | None = None) -> F64:
     """Points whose links still come nearer the rock than ``limit_m`` (the checked clearance),
     solved again with the clearance goal from the nearest clear posture of the same arc.
 
     The clearance goal only descends from where a posture is: a posture whose link has gone deep
     behind the rock (the second boom through the crown near the boom) has no way out nearby, while
     a neighbour a few points along the arc reaches almost the same target clear of it. A new
-    solution is kept where it converged and is clearer; each round starts from the last."""
+    solution is kept where it converged and is clearer; each round starts from the last.
+    ``gap``: each posture's clearance (inf for NaN rows) if known."""
     q = np.array(q_path, dtype=float, copy=True)
     ok = ~np.isnan(q[:, 0])
-    gap = np.full(len(q), np.inf)
-    gap[ok] = clear.gap(q[ok])
+    if gap is None:
+        gap = np.full(len(q), np.inf)
+        gap[ok] = clear.gap(q[ok])
+    else:
+        gap = np.array(gap, dtype=float, copy=True)
     for _ in range(rounds):
         bad = ok & (gap < limit_m)
         seeds = q.copy()

@@ -185,14 +185,15 @@ def test_postures_through_an_obstacle_are_solved_again_from_clear_neighbours(
     """A block around the main boom's head at three points of an arc (its postures go through
     it): those are solved again with the clearance goal from the nearest clear posture of the
     arc, come out clearer and still on their targets; the clear postures are left alone."""
-    from daemon.kinematics.clearance import Clearance
+    from daemon.kinematics.clearance import Clearance, RockCloud
     from daemon.planning.trajectory import _chunks, _clear_from_neighbours
 
     P, D, q = plan.path.positions, plan.path.directions, plan.joints.q
     heads = chain.frames(q[40:43])[:, 5, :3, 3]
     grid = np.stack(np.meshgrid(*[np.linspace(-0.1, 0.1, 5)] * 3), -1).reshape(-1, 3)
     block = (heads[:, None, :] + grid[None]).reshape(-1, 3)
-    clear = Clearance(chain, block, np.tile([0.0, 0.0, -1.0], (len(block), 1)), 0.125, voxel_m=0.02)
+    clear = Clearance(chain, RockCloud(block, np.tile([0.0, 0.0, -1.0], (len(block), 1)), 0.02, 0.5), 0.125,
+                      voxel_m=0.02)
     before = clear.gap(q)
     bad = before < 0.1
     assert bad[40:43].all() and not bad.all()

@@ -1,0 +1,117 @@
+"""The compiled 5-D redundant IK kernel against the numpy solver it replaces, the exact bounded
+nearest-rock query against a plain KD-tree, and the Savitzky-Golay smoothing against scipy's."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.signal import savgol_filter
+from scipy.spatial import cKDTree
+
+from daemon.config import Config
+from daemon.kinematics.chain import Chain
+from daemon.kinematics.clearance import RockCloud
+from daemon.kinematics.redundant_ik import RedundantIK
+from daemon.kinematics.settings import IKConfig
+from daemon.kinematics.solve import IKSolver, savgol_quadratic
+
+
+@pytest.fixture(scope="module")
+def solver(cfg: Config, chain: Chain) -> IKSolver:
+    return IKSolver(chain, cfg.machine.ik)
+
+
+def _targets(chain: Chain, n: int, seed: int, spread: float) -> tuple[np.ndarray, ...]:
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(chain.lower, chain.upper, size=(n, chain.n))
+    T = chain.fk(q)
+    seeds = chain.clip(q + rng.normal(0.0, spread, q.shape) * chain.range)
+    return T[:, :3, 3], T[:, :3, 0], seeds
+
+
+def _both(ik: RedundantIK, P: np.ndarray, X: np.ndarray, S: np.ndarray):  # type: ignore[no-untyped-def]
+    ik.compiled = True
+    a = ik.solve(P, X, S)
+    ik.compiled = False
+    try:
+        b = ik.solve(P, X, S)
+    finally:
+        ik.compiled = True
+    return a, b
+
+
+@pytest.mark.parametrize("which", ["polish", "redundant"])
+@pytest.mark.parametrize("spread", [0.02, 0.2])
+def test_kernel_matches_the_numpy_solver(solver: IKSolver, chain: Chain, which: str, spread: float) -> None:
+    """Least-motion polish and the solver with null-space goals, from near and from far seeds:
+    the same targets converge, in the same number of iterations, to the same joints, with the
+    same conditioning and reasons."""
+    ik = getattr(solver, which)
+    P, X, S = _targets(chain, 150, 7, spread)
+    a, b = _both(ik, P, X, S)
+    np.testing.assert_array_equal(a.converged, b.converged)
+    assert a.converged.mean() > 0.5
+    np.testing.assert_array_equal(a.iterations, b.iterations)
+    ok = a.converged
+    np.testing.assert_allclose(a.q[ok], b.q[ok], atol=1e-6)
+    np.testing.assert_allclose(a.condition[ok], b.condition[ok], atol=1e-7)
+    assert [r is None for r in a.reason] == [r is None for r in b.reason]
+    tip, axis = chain.nozzle(a.q[ok])
+    assert np.max(np.linalg.norm(tip - P[ok], axis=1)) < 1e-6
+    assert np.min(np.sum(axis * X[ok], axis=1)) > np.cos(1e-6)
+
+
+def test_kernel_reports_an_unreachable_target_like_the_numpy_solver(solver: IKSolver, chain: Chain) -> None:
+    """A target beyond the boom's reach does not converge on either path and gets a reason."""
+    P = np.array([[40.0, 0.0, 3.0], [5.0, 1.0, 4.0]])
+    X = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    S = np.tile(chain.mid, (2, 1))
+    a, b = _both(solver.redundant, P, X, S)
+    assert not a.converged[0] and not b.converged[0]
+    assert a.reason[0] is not None and a.reason[0] == b.reason[0]
+
+
+def test_kernel_keeps_joints_within_their_limits(solver: IKSolver, chain: Chain) -> None:
+    """Seeds pressed against the limits: every result stays inside them."""
+    P, X, _ = _targets(chain, 100, 11, 0.0)
+    S = np.where(np.arange(chain.n) % 2 == 0, chain.lower, chain.upper)[None].repeat(100, axis=0)
+    res = solver.polish.solve(P, X, S)
+    assert np.all(res.q >= chain.lower - 1e-12) and np.all(res.q <= chain.upper + 1e-12)
+
+
+def test_rock_queries_are_those_of_a_plain_bounded_kd_tree() -> None:
+    """Points everywhere (on the rock, near it, inside the shell, far outside the grid): distances
+    and nearest points equal scipy's bounded query, for the cloud and a thinned subset of it."""
+    rng = np.random.default_rng(3)
+    a = rng.uniform(0.0, 2.0 * np.pi, 20000)
+    s = rng.uniform(0.0, 8.0, 20000)
+    shell = np.column_stack([s, 4.0 * np.cos(a), 4.0 * np.sin(a) + 3.0])
+    normals = -np.column_stack([np.zeros_like(a), np.cos(a), np.sin(a)])
+    rock = RockCloud(shell, normals, 0.05, 0.5)
+    queries = np.concatenate([rng.uniform([-3, -7, -4], [11, 7, 10], (5000, 3)),
+                              shell[:2000] + rng.normal(0.0, 0.3, (2000, 3)),
+                              [[100.0, 0.0, 0.0], [-50.0, 40.0, 3.0]]])
+    for cloud in (rock, rock.subset(0.2, 0.8)):
+        d, idx = cloud.nearest(queries)
+        ref_d, ref_idx = cKDTree(cloud.points).query(queries, distance_upper_bound=cloud.bound)
+        np.testing.assert_array_equal(np.isfinite(d), np.isfinite(ref_d))
+        near = np.isfinite(ref_d)
+        assert near.sum() > 1000 and (~near).sum() > 1000
+        np.testing.assert_allclose(d[near], ref_d[near])
+        np.testing.assert_array_equal(idx[~near], len(cloud.points))
+    with pytest.raises(ValueError, match="distance grid"):
+        rock.subset(0.1, 5.0)
+
+
+@pytest.mark.parametrize("window", [3, 7, 9, 31])
+def test_savgol_quadratic_is_scipys_interp_mode(window: int) -> None:
+    x = np.random.default_rng(window).normal(size=(31, 8))
+    np.testing.assert_allclose(savgol_quadratic(x, window),
+                               savgol_filter(x, window, 2, axis=0, mode="interp"), atol=1e-12)
+
+
+def test_an_even_smoothing_window_is_refused(cfg: Config) -> None:
+    data = cfg.machine.ik.model_dump()
+    data["path_smooth_window"] = 8
+    with pytest.raises(ValueError, match="must be odd"):
+        IKConfig.model_validate(data)
