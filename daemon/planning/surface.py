@@ -178,11 +178,12 @@ class LocalSurface:
         x = np.asarray(origin, dtype=float)
         lateral = np.zeros(len(x))
         for _ in range(2):
-            _, idx = self.tree.query(x, k=self.k)
+            # two threads: the searches are most of the planner's path step
+            dist, idx = self.tree.query(x, k=self.k, workers=2)
             idx = idx.reshape(len(x), -1)
             d = self.points[idx] - x[:, None, :]
             along = np.einsum("mkj,mj->mk", d, direction)
-            lateral2 = np.maximum(np.einsum("mkj,mkj->mk", d, d) - along ** 2, 0.0)
+            lateral2 = np.maximum(dist.reshape(len(x), -1) ** 2 - along ** 2, 0.0)
             w = np.exp(-0.5 * lateral2 / self.sigma ** 2) + 1e-12
             x = x + (np.sum(w * along, axis=1) / np.sum(w, axis=1))[:, None] * direction
             lateral = np.sqrt(lateral2.min(axis=1))
