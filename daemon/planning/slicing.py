@@ -4,12 +4,15 @@ pairs; the lines joining them cross the middle plane at the points to spray.
 
 For a curved tunnel each plane is perpendicular to the centreline's local tangent at its station
 (the paper's "parallel to X = 0" once the cloud is aligned to a straight axis). Nearest pairs come
-from one cKDTree per slice; the loop is over slices, never over points.
+from one cKDTree per slice; the loop is over slices (on two threads), never over points.
 """
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
+from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from daemon.planning.surface import F64, TargetSurface
@@ -31,16 +34,17 @@ def spray_points(surface: TargetSurface, middles: F64, spacing: float) -> list[F
     edges = np.concatenate([middles - spacing, middles[-1:], middles[-1:] + spacing])
     slab = np.searchsorted(edges, s, side="right") - 1  # slice k is [edges[k], edges[k + 1])
     members = [np.flatnonzero(slab == k) for k in range(len(edges) - 1)]
-    trees = [cKDTree(pts[m]) if len(m) else None for m in members]
     centres = surface.frame.point(middles)
     tangents, _, _ = surface.frame.frame(middles)
-    out = []
-    for k in range(len(middles)):
+
+    def tree(m: NDArray[np.int64]) -> cKDTree | None:
+        return cKDTree(pts[m]) if len(m) else None
+
+    def plane(k: int) -> F64:
         a_idx, b_idx = members[k], members[k + 1]
         ta, tb = trees[k], trees[k + 1]
         if ta is None or tb is None:
-            out.append(np.zeros((0, 3)))
-            continue
+            return np.zeros((0, 3))
         _, ab = tb.query(pts[a_idx])  # nearest in b of each a
         # only the b points that are some a's nearest can be in a mutual pair: the others'
         # nearest in a is never looked up (most of b lies farther from the plane than them)
@@ -54,5 +58,10 @@ def spray_points(surface: TargetSurface, middles: F64, spacing: float) -> list[F
         denom = (pb - pa) @ t_m
         ok = np.abs(denom) > 1e-9
         f = ((centres[k] - pa[ok]) @ t_m) / denom[ok]
-        out.append(pa[ok] + f[:, None] * (pb[ok] - pa[ok]))
-    return out
+        return pa[ok] + f[:, None] * (pb[ok] - pa[ok])
+
+    # the planes are independent and the trees' builds and searches release the GIL: two
+    # threads nearly halve the step
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        trees = list(pool.map(tree, members))
+        return list(pool.map(plane, range(len(middles))))
