@@ -21,6 +21,7 @@ arcs at spacing w and speed v lays Q·(1 − R)/(v·w) on average.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -133,13 +134,27 @@ def deposit(samples: Samples, cells: F64, normals: F64, cfg: DepositionConfig,
             standoff: float) -> F64:
     """Thickness (m) laid on surface cells (C, 3) with inward normals (C, 3) by the samples.
     Only pairs within ``cutoff_sigma`` footprint σ of a sample's nominal aim point are summed."""
-    out = np.zeros(len(cells))
     if len(samples.volume) == 0 or len(cells) == 0:
-        return out
+        return np.zeros(len(cells))
     sigma_max = float(footprint_sigma(cfg, 1.5 * standoff))
-    aims = samples.positions + standoff * samples.directions
-    pairs = cKDTree(aims).sparse_distance_matrix(cKDTree(cells), cfg.cutoff_sigma * sigma_max,
-                                                 output_type="ndarray")
+    aims = cKDTree(samples.positions + standoff * samples.directions)
+    radius = cfg.cutoff_sigma * sigma_max
+
+    def part(sel: slice) -> F64:
+        return _deposit_on(samples, aims, cells[sel], normals[sel], cfg, radius)
+
+    # the cells in two halves on two threads: the pair search and numpy release the GIL
+    half = (len(cells) + 1) // 2
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        return np.concatenate(list(pool.map(part, [slice(0, half), slice(half, None)])))
+
+
+def _deposit_on(samples: Samples, aims: cKDTree, cells: F64, normals: F64,
+                cfg: DepositionConfig, radius: float) -> F64:
+    """:func:`deposit` on some cells, the samples' aim points in a tree."""
+    if len(cells) == 0:
+        return np.zeros(0)
+    pairs = aims.sparse_distance_matrix(cKDTree(cells), radius, output_type="ndarray")
     i, j = pairs["i"], pairs["j"]
     # per component on 1-D gathers (not (K, 3) temporaries): the pairs run to about a million
     p, d, c = samples.positions.T, samples.directions.T, np.asarray(cells, dtype=float).T
