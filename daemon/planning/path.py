@@ -28,7 +28,7 @@ from scipy.ndimage import gaussian_filter1d
 from daemon.kinematics.geometry import unit
 from daemon.perception.profile import binned_quantile
 from daemon.planning.settings import PathConfig
-from daemon.planning.surface import F64, LocalSurface, SurfaceGrid, lining_angle
+from daemon.planning.surface import F64, LocalSurface, SurfaceGrid, lining_angle, section_points
 
 
 @dataclass(frozen=True)
@@ -97,15 +97,17 @@ def slice_arcs(points: F64, station: float, grid: SurfaceGrid, local: LocalSurfa
     per bin; bins without any (a shadow in the scan, a plane with few points) take the grid's
     footprint-smoothed surface, and only where that is unknown too does the arc break. ``keep``
     (lining-angle intervals (J, 2)) limits the arcs to where spraying is needed."""
-    return _arcs([_aim_runs(points, station, grid, cfg, keep)], grid, local, cfg)[0]
+    st = np.array(station)
+    _, lat, up = grid.frame.frame(st)
+    section = (grid.frame.point(st), lat, up)
+    return _arcs([_aim_runs(points, station, section, grid, cfg, keep)], grid, local, cfg)[0]
 
 
-def _aim_runs(points: F64, station: float, grid: SurfaceGrid, cfg: PathConfig,
-              keep: F64 | None) -> list[_Aims]:
-    """The smoothed profile of :func:`slice_arcs` as runs of aim points with their normals."""
-    frame = grid.frame
-    c = frame.point(np.array(station))
-    _, lat, up = frame.frame(np.array(station))
+def _aim_runs(points: F64, station: float, section: tuple[F64, F64, F64], grid: SurfaceGrid,
+              cfg: PathConfig, keep: F64 | None) -> list[_Aims]:
+    """The smoothed profile of :func:`slice_arcs` as runs of aim points with their normals;
+    ``section``: the frame at the station (centre, lateral and up axes)."""
+    c, lat, up = section
     d = points - c
     lv, uv = d @ lat, d @ up
     theta = lining_angle(np.arctan2(uv, lv))
@@ -139,7 +141,7 @@ def _aim_runs(points: F64, station: float, grid: SurfaceGrid, cfg: PathConfig,
         if sigma_bins > 0:
             rr = gaussian_filter1d(rr, sigma_bins, mode="nearest")
         st = np.full(len(bins), station)
-        aim = frame.point(st, th, rr)
+        aim = section_points(c, lat, up, th, rr)
         n = grid.normal_at(st, th)
         good = np.isfinite(n).all(axis=1)
         if good.sum() < 2:
@@ -198,19 +200,30 @@ def _flip(arc: Arc) -> Arc:
                arc.angles[::-1])
 
 
-def _link(a: Arc, b: Arc, grid: SurfaceGrid, m: int) -> _Aims:
-    """m points between the end of arc a and the start of arc b, aimed like arc points:
-    stations and angles interpolated, normal from the grid (the stand-off along it follows)."""
-    f = np.arange(1, m + 1) / (m + 1)
-    s = a.station + f * (b.station - a.station)
-    th = a.angles[-1] + f * (b.angles[0] - a.angles[-1])
+def _links(ends: list[tuple[Arc, Arc, int]], grid: SurfaceGrid) -> list[_Aims]:
+    """For each (a, b, m): m points between the end of arc a and the start of arc b, aimed like
+    arc points: stations and angles interpolated, normal from the grid (the stand-off along it
+    follows). All links in one frame call: the frame's fixed cost per call is most of theirs."""
+    if not ends:
+        return []
+    f = [np.arange(1, m + 1) / (m + 1) for _, _, m in ends]
+    s = np.concatenate([a.station + fk * (b.station - a.station)
+                        for (a, b, _), fk in zip(ends, f, strict=True)])
+    th = np.concatenate([a.angles[-1] + fk * (b.angles[0] - a.angles[-1])
+                         for (a, b, _), fk in zip(ends, f, strict=True)])
+    fallback = np.concatenate([
+        unit(-(a.directions[-1] + fk[:, None] * (b.directions[0] - a.directions[-1])))
+        for (a, b, _), fk in zip(ends, f, strict=True)])
     n = grid.normal_at(s, th)
-    fallback = unit(-(a.directions[-1] + f[:, None] * (b.directions[0] - a.directions[-1])))
     known = np.asarray(np.isfinite(n).all(axis=1), dtype=bool)
     n = np.where(known[:, None], n, fallback)
-    aim = grid.frame.point(s, th, np.nan_to_num(grid.smooth_radius_at(s, th), nan=float(
-        np.linalg.norm(a.surface[-1] - grid.frame.point(np.array(a.station))))))
-    return s, th, aim, n
+    centres = grid.frame.point(np.array([a.station for a, _, _ in ends]))
+    r_end = np.repeat(np.linalg.norm(np.array([a.surface[-1] for a, _, _ in ends]) - centres,
+                                     axis=1), [m for _, _, m in ends])
+    env = grid.smooth_radius_at(s, th)
+    aim = grid.frame.point(s, th, np.where(np.isnan(env), r_end, env))
+    cut = np.cumsum([m for _, _, m in ends])[:-1]
+    return list(zip(*(np.split(x, cut) for x in (s, th, aim, n)), strict=True))
 
 
 def assemble(slices: list[list[Arc]], grid: SurfaceGrid, local: LocalSurface, cfg: PathConfig,
@@ -241,7 +254,7 @@ def assemble(slices: list[list[Arc]], grid: SurfaceGrid, local: LocalSurface, cf
     count = [int(np.ceil(gap / cfg.point_spacing_m - 1e-9)) - 1 if on else 0
              for gap, on in zip(gaps, sprays, strict=True)]
     linked = [k for k in range(1, len(ordered)) if count[k - 1] > 0]
-    runs = [_link(ordered[k - 1], ordered[k], grid, count[k - 1]) for k in linked]
+    runs = _links([(ordered[k - 1], ordered[k], count[k - 1]) for k in linked], grid)
     links = dict(zip(linked, zip(runs, _hits(runs, grid, local, cfg), strict=True), strict=True))
     for k, arc in enumerate(ordered):
         if k:
@@ -267,7 +280,10 @@ def assemble(slices: list[list[Arc]], grid: SurfaceGrid, local: LocalSurface, cf
 def plan_path(spray_pts: list[F64], middles: F64, grid: SurfaceGrid, local: LocalSurface,
               cfg: PathConfig, spacing: float, keep: list[F64 | None] | None = None) -> SprayPath:
     """Arcs for every middle plane and the serpentine pass through them."""
-    planes = [_aim_runs(p, float(m), grid, cfg, None if keep is None else keep[k])
+    centres = grid.frame.point(middles)
+    _, lat, up = grid.frame.frame(middles)
+    planes = [_aim_runs(p, float(m), (centres[k], lat[k], up[k]), grid, cfg,
+                        None if keep is None else keep[k])
               for k, (p, m) in enumerate(zip(spray_pts, middles, strict=True))]
     slices = _arcs(planes, grid, local, cfg)
     return assemble(slices, grid, local, cfg, spacing)

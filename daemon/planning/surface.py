@@ -306,13 +306,19 @@ class SurfaceGrid:
         return self.position[mask], self.normal[mask], self.area[mask]
 
 
+def section_points(centre: F64, lat: F64, up: F64, angles: ArrayLike, radius: ArrayLike) -> F64:
+    """``frame.point`` from the frame already evaluated: points at ``angles`` and ``radius`` in
+    the section planes with these centres and lateral and up axes (…, 3), broadcast."""
+    r, a = np.asarray(radius, dtype=float), np.asarray(angles, dtype=float)
+    return centre + (r * np.cos(a))[..., None] * lat + (r * np.sin(a))[..., None] * up
+
+
 def grid_points(frame: TunnelFrame, stations: F64, angles: F64, radius: F64) -> F64:
     """``frame.point`` at (stations[i], angles[j], radius[i, j]) (S, A, 3), the frame evaluated
     once per station instead of once per cell (it costs more than the rest of the grid)."""
     c = frame.point(stations)
     _, lat, up = frame.frame(stations)
-    return (c[:, None, :] + (radius * np.cos(angles))[..., None] * lat[:, None, :]
-            + (radius * np.sin(angles))[..., None] * up[:, None, :])
+    return section_points(c[:, None, :], lat[:, None, :], up[:, None, :], angles, radius)
 
 
 def build_grid(surface: TargetSurface, s_range: tuple[float, float], cell_m: float,
