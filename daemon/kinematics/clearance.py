@@ -51,7 +51,8 @@ class RockCloud:
         _, first = np.unique((cell[:, 0] * span[1] + cell[:, 1]) * span[2] + cell[:, 2], return_index=True)
         self.points = pts[first]
         self.normals = nrm[first] / np.linalg.norm(nrm[first], axis=1, keepdims=True)
-        self.tree = cKDTree(self.points)
+        # the sliding-midpoint rule builds in half the time of a median split, queries as fast
+        self.tree = cKDTree(self.points, balanced_tree=False)
         self.bound = float(bound_m)
         reach = self.bound + np.sqrt(3.0) * _CELL_M
         if grid is None:
@@ -67,6 +68,9 @@ class RockCloud:
         self.grid = grid
         self.origin = grid[0]
         self.near = grid[1] < reach
+        self._near_flat = self.near.ravel()
+        self._strides = np.array([self.near.shape[1] * self.near.shape[2], self.near.shape[2], 1])
+        self._last = np.array(self.near.shape) - 1
 
     def subset(self, voxel_m: float, bound_m: float) -> RockCloud:
         """The same rock thinned to ``voxel_m`` with another search bound, sharing the distance grid."""
@@ -77,10 +81,10 @@ class RockCloud:
         its index (len(points) where beyond)."""
         d = np.full(len(x), np.inf)
         idx = np.full(len(x), len(self.points), dtype=np.int64)
-        c = np.floor((x - self.origin) / _CELL_M).astype(np.int64)
-        inside = np.all((c >= 0) & (c < np.array(self.near.shape)), axis=1)
-        cand = np.flatnonzero(inside)
-        cand = cand[self.near[c[cand, 0], c[cand, 1], c[cand, 2]]]
+        # a point outside the grid is clipped into its padding, which is never near
+        c = np.floor((x - self.origin) * (1.0 / _CELL_M)).astype(np.int64)
+        np.clip(c, 0, self._last, out=c)
+        cand = np.flatnonzero(self._near_flat[c @ self._strides])
         if cand.size:
             d[cand], idx[cand] = self.tree.query(x[cand], distance_upper_bound=self.bound)
         return d, idx

@@ -183,6 +183,12 @@ def main() -> None:
     # 1. the true rock, sampled every 3.1 cm (the paper's voxel), from behind the boom: the
     # clearance check must see the crown the links pass under, not only the section
     surf = surface_from_truth(truth, (_BEHIND_M, s_hi), 0.031)
+    # the compiled IK kernel is loaded (or compiled, with an empty cache) on its first use in a
+    # process: the daemon does that at start-up, so it is timed apart from planning
+    t0 = time.perf_counter()
+    solver.polish.solve(np.array([[9.0, 0.0, 5.0]]), np.array([[0.0, 0.0, 1.0]]), chain.mid[None])
+    print(f"compiled IK kernel ready in {time.perf_counter() - t0:.2f} s (first use in this process; "
+          f"not in the planning times below)")
     timer = Timer()
     plan = plan_spray(surf, solver, sc, on_step=timer)
     ref = report_plan("true rock (3.1 cm samples)", plan, world, chain, normals, timer, False, tol)
