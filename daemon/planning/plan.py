@@ -16,6 +16,7 @@ arc of one pass as plain arrays (positions, spray axes, times) for a tracking ex
 from __future__ import annotations
 
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -216,23 +217,29 @@ def plan_geometry(surface: TargetSurface, cfg: SprayConfig, required: Required |
     if not near.any():
         raise PlanningError(f"no surface points between stations {lo:.2f} and {hi:.2f} m")
     local_surface = surface.select(near)
-    grid = build_grid(local_surface, (max(lo, float(local_surface.station.min())),
-                                      min(hi, float(local_surface.station.max()))),
-                      pc.grid_cell_m, pc.range_sigma_m, sigma_n, pc.protrusion_m)
-    mask = grid.mask(region)
-    if not mask.any():
-        raise PlanningError("no target region: the surface grid has no cell in the section")
-    req = required_grid(grid, mask, cfg, required, design_radius)
-    mask = mask & np.isfinite(req)
-    if not mask.any():
-        raise PlanningError("no target region: nothing in the section needs spraying")
-    step("grid")
-
     # the rock to spray: steel arches are left out of its normals and stand-off (they stay
     # obstacles for the clearance check)
     rock = local_surface.rock()
-    spray = spray_points(rock, middles, spacing)
-    step("slicing")
+    # the slicing and the rock's neighbour tree do not need the grid: they run beside it (their
+    # k-d trees release the GIL), so "grid" is timed with the slicing running and "slicing" is
+    # what is left of it once the grid is done
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        sliced = pool.submit(spray_points, rock, middles, spacing)
+        tree = pool.submit(LocalSurface, rock.points, pc.range_sigma_m, pc.range_neighbours)
+        grid = build_grid(local_surface, (max(lo, float(local_surface.station.min())),
+                                          min(hi, float(local_surface.station.max()))),
+                          pc.grid_cell_m, pc.range_sigma_m, sigma_n, pc.protrusion_m)
+        mask = grid.mask(region)
+        if not mask.any():
+            raise PlanningError("no target region: the surface grid has no cell in the section")
+        req = required_grid(grid, mask, cfg, required, design_radius)
+        mask = mask & np.isfinite(req)
+        if not mask.any():
+            raise PlanningError("no target region: nothing in the section needs spraying")
+        step("grid")
+        spray = sliced.result()
+        step("slicing")
+        local = tree.result()
 
     keep: list[F64 | None] | None = None
     if required is not None:
@@ -241,7 +248,6 @@ def plan_geometry(surface: TargetSurface, cfg: SprayConfig, required: Required |
                        len(grid.stations) - 1)
         req_wide = maximum_filter(np.nan_to_num(req), size=(2 * width + 1, 1), mode="constant")
         keep = [_keep_intervals(req_wide[r], grid.angles, width) for r in rows]
-    local = LocalSurface(rock.points, pc.range_sigma_m, pc.range_neighbours)
     path = plan_path(spray, middles, grid, local, pc, spacing, keep)
     if len(path) < 2:
         raise PlanningError("no spray path: the section has too few surface points on the "
