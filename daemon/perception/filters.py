@@ -117,3 +117,41 @@ def angular_spacing(directions: F64) -> float:
             + np.minimum(((az + np.pi) * (naz / (2 * np.pi))).astype(np.int64), naz - 1))
     occupied = np.count_nonzero(np.bincount(cell, minlength=nz * naz))
     return float(np.sqrt(occupied * (4 * np.pi / (nz * naz)) / n))
+
+
+def stopped_share(directions: F64, comp: I64, candidates: I64, spacing: float,
+                  cell_spacings: float) -> F64:
+    """For returns with directions (N, 3) from the sensor and the component of each (−1: none),
+    the share of the rays in each candidate component's directions that it stops: over angular
+    cells ``cell_spacings`` × the scan's angular ``spacing`` wide, the component's returns in a
+    cell over all returns in it, averaged over the component's returns. A solid object (a duct, a
+    vehicle, a person) stops nearly every ray in its directions; dust in the air stops a few
+    percent and the rest reach the lining behind it. Returns (len(candidates),), NaN for a
+    component with no return."""
+    norm = np.maximum(np.linalg.norm(directions, axis=1), 1e-12)
+    el = np.arcsin(np.clip(directions[:, 2] / norm, -1.0, 1.0))
+    az = np.arctan2(directions[:, 1], directions[:, 0])
+    step = max(cell_spacings * spacing, 1e-6)
+    # cells of about equal solid angle: rows of elevation, each cut into fewer azimuth cells
+    # towards the poles (equal-angle cells there hold too few rays to tell dust from solid)
+    n_rows = int(np.ceil(np.pi / step))
+    row = np.minimum(((el + np.pi / 2) / step).astype(np.int64), n_rows - 1)
+    centre = -np.pi / 2 + (np.arange(n_rows) + 0.5) * step
+    per_row = np.maximum(1, np.ceil(2 * np.pi * np.cos(centre) / step)).astype(np.int64)
+    first = np.concatenate([[0], np.cumsum(per_row)[:-1]])
+    col = np.minimum(((az + np.pi) / (2 * np.pi) * per_row[row]).astype(np.int64), per_row[row] - 1)
+    ids, cell_c = np.unique(first[row] + col, return_inverse=True)
+    total = np.bincount(cell_c, minlength=len(ids)).astype(float)
+    slot = np.full(int(max(comp.max(initial=-1), candidates.max(initial=-1))) + 1, -1, np.int64)
+    slot[candidates] = np.arange(len(candidates))
+    mine = np.flatnonzero(comp >= 0)
+    mine = mine[slot[comp[mine]] >= 0]
+    k = slot[comp[mine]]
+    pair, pair_c = np.unique(k * len(ids) + cell_c[mine], return_inverse=True)
+    count = np.bincount(pair_c, minlength=len(pair)).astype(float)
+    share = count / total[pair % len(ids)]
+    owner = pair // len(ids)
+    num = np.bincount(owner, weights=count * share, minlength=len(candidates))
+    den = np.bincount(owner, weights=count, minlength=len(candidates))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return num / den

@@ -43,7 +43,15 @@ from daemon.perception.arches import ArchFit, find_arches, steel_mask
 from daemon.perception.axis import axis_direction, fit_centreline, straight_axis
 from daemon.perception.centreline import AxisError, Centreline
 from daemon.perception.design import DesignError, DesignProfile
-from daemon.perception.filters import FilterError, angular_spacing, components, face_station, fit_floor, footprint
+from daemon.perception.filters import (
+    FilterError,
+    angular_spacing,
+    components,
+    face_station,
+    fit_floor,
+    footprint,
+    stopped_share,
+)
 from daemon.perception.profile import bin_index, fill_angles
 from daemon.perception.settings import PerceptionConfig
 from daemon.perception.slices import Slice, make_slices
@@ -83,6 +91,10 @@ class ScanResult:
     voxel_of_input: I64
     arches: tuple[ArchFit, ...] = ()  # steel arches found (base frame), marks of the design axis
     steel: NDArray[np.bool_] | None = None  # kept points on a found arch (flange and sides)
+    # the removed objects that stop the rays in their directions (the duct, vehicles, people;
+    # downsampled, base frame): not surface, but what the boom must keep clear of; dust is not
+    # among them. None: not known (no sensor position to tell dust from solid)
+    obstacles: F64 | None = None
 
     @property
     def station_range(self) -> tuple[float, float]:
@@ -259,10 +271,10 @@ def _process(points: F64, cfg: PerceptionConfig, design: DesignProfile, sensor: 
         frac = np.bincount(comp, weights=on_q[cl], minlength=len(sizes)) / np.maximum(sizes, 1)
         keep_comp |= frac >= ob.on_profile_fraction
     isolated = np.zeros(len(sizes), dtype=bool)
+    spacing = angular_spacing(p[:: max(1, len(p) // 200_000)]) if sensor is not None else np.inf
     if sensor is not None and ob.isolated_max_points > 0:
         # a speck of a few points where the scan samples a surface far more densely than the
         # grid is not a surface: it is dust (returns in the air near the sensor)
-        spacing = angular_spacing(p[:: max(1, len(p) // 200_000)])
         rng_q = np.sqrt(_dot(q, q))[cl]
         med = np.full(len(sizes), np.inf)
         small = np.flatnonzero(sizes <= ob.isolated_max_points)
@@ -294,6 +306,20 @@ def _process(points: F64, cfg: PerceptionConfig, design: DesignProfile, sensor: 
     cls[kept_q & ~floor_q & ~face_q & (band_q | (not dn.enabled))] = PART_LINING
     cls[kept_q & floor_q] = PART_FLOOR
     cls[kept_q & face_q] = PART_FACE
+    obstacles = None
+    if sensor is not None:
+        # what is not surface (objects, and whatever hangs off the lining outside its band: the
+        # duct on its hangers) is an obstacle where it is solid: it stops the sensor's rays in its
+        # directions, while dust and stray returns let most of them through to the lining
+        cand = np.flatnonzero((cls == OBJECT) | (cls == NOISE))
+        obstacles = np.zeros((0, 3))
+        if cand.size:
+            comp_c, sizes_c = components(slu_q[cand], ob.grid_m)
+            comp_q = np.full(len(q), -1, np.int64)
+            comp_q[cand] = comp_c
+            share = stopped_share(p, comp_q[vox], np.arange(len(sizes_c)), spacing,
+                                  ob.solid_cell_spacings)
+            obstacles = q[cand[(share >= ob.solid_share)[comp_c]]] + origin
     lining_frac = np.count_nonzero(cls == PART_LINING) / len(q)
     if lining_frac < 0.2:
         raise PerceptionError(f"no tunnel found: only {100 * lining_frac:.0f} % of the points lie "
@@ -359,4 +385,5 @@ def _process(points: F64, cfg: PerceptionConfig, design: DesignProfile, sensor: 
                       base_line.point(np.array([s_mid]))[0], axis_dir, slices, design, delta,
                       floor_normal, counts, dict(tm.timings), cls, voxel_of_input,
                       tuple(ArchFit(a.station, a.centre + origin, a.delta, a.used, a.coverage,
-                                    a.width) for a in arches), steel)
+                                    a.width) for a in arches), steel,
+                      obstacles)

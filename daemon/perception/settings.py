@@ -165,6 +165,11 @@ class ObjectsConfig(StrictModel):
                                              "expected point spacing is below this × grid_m")
     footprint_height_m: float = Field(0.5, ge=0.0, le=5.0, description="floor under objects "
                                       "lower than this is dropped with them (their feet, wheels)")
+    solid_share: float = Field(0.3, ge=0.0, le=1.0, description="a removed object is an obstacle "
+                               "for the boom if it stops at least this share of the rays in its "
+                               "directions (dust stops a few percent; needs the sensor position)")
+    solid_cell_spacings: float = Field(3.0, ge=1.0, le=100.0, description="angular cells of that "
+                                       "test, in the scan's angular spacings")
 
 
 class DenoiseConfig(StrictModel):

@@ -313,7 +313,7 @@ def plan_spray(surface: TargetSurface, solver: IKSolver, cfg: SprayConfig,
     geo = plan_geometry(surface, cfg, required, design_radius, step)
     sched = plan_schedule(geo, cfg, required is not None)
     step("schedule")
-    obstacles = (Obstacles(surface.points, surface.inward_normals(), cfg.trajectory)
+    obstacles = (Obstacles(*surface.clearance_cloud(), cfg.trajectory)
                  if cfg.trajectory.clearance else None)
     joints = solve_joints(solver, geo.path, geo.grid.frame, cfg.trajectory, seed, obstacles)
     step("ik")

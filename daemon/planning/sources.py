@@ -104,7 +104,8 @@ def surface_from_truth(truth: _Truth, stations: tuple[float, float], spacing_m: 
 
 def surface_from_scan(result: ScanResult) -> TargetSurface:
     """The lining of perception's result (walls, crown, arches and mesh; floor and face left out)
-    with its inward normals, the points on found steel arches, and the centreline. The floor depth
+    with its inward normals, the points on found steel arches, perception's solid objects as
+    obstacles for the clearance check, and the centreline. The floor depth
     is the floor points' median height below the centreline (the design's floor depth if no floor
     was found); the face station is where the face points start (none if the face was not
     seen)."""
@@ -119,4 +120,5 @@ def surface_from_scan(result: ScanResult) -> TargetSurface:
     boom = float(result.centreline.coords(np.zeros((1, 3)))[0][0])
     steel = None if result.steel is None else np.asarray(result.steel[lining], dtype=bool)
     return TargetSurface(result.points[lining], result.centreline, depth, boom, face_station,
-                         np.asarray(result.normals[lining], dtype=np.float64), steel)
+                         np.asarray(result.normals[lining], dtype=np.float64), steel,
+                         result.obstacles)

@@ -77,6 +77,9 @@ class TargetSurface:
     face_station: float | None = None
     normals: F64 | None = None  # unit, into the tunnel; None: inward radial
     steel: Mask | None = None  # points on steel arches; None: none known
+    # what else the boom keeps clear of but does not spray (perception's solid objects: the duct,
+    # a vehicle, people), (K, 3) base frame; None: nothing known
+    obstacles: F64 | None = None
     station: F64 = field(init=False)
     angle: F64 = field(init=False)
     radius: F64 = field(init=False)
@@ -90,6 +93,14 @@ class TargetSurface:
                                 "points")
         if not np.isfinite(self.floor_depth):
             raise PlanningError("target surface: the floor depth is not finite")
+        if self.obstacles is not None:
+            obs = np.asarray(self.obstacles, dtype=np.float64)
+            obs = obs.reshape(0, 3) if obs.size == 0 else obs
+            if obs.ndim != 2 or obs.shape[1] != 3:
+                raise PlanningError(f"target surface: obstacles must be (K, 3) points, got shape {obs.shape}")
+            if not np.isfinite(obs).all():
+                raise PlanningError("target surface: an obstacle point is NaN or infinite")
+            object.__setattr__(self, "obstacles", obs)
         s, th, r = self.frame.coords(p)
         object.__setattr__(self, "points", p)
         object.__setattr__(self, "station", s)
@@ -116,6 +127,17 @@ class TargetSurface:
             value = getattr(self, name)
             object.__setattr__(out, name, None if value is None else value[mask])
         return out
+
+    def clearance_cloud(self) -> tuple[F64, F64]:
+        """What the boom keeps clear of: the surface with its inward normals, and the obstacles
+        with normals towards the centreline (a link between an obstacle and the rock counts as
+        behind it and is pushed back towards the middle of the tunnel)."""
+        points, normals = self.points, self.inward_normals()
+        if self.obstacles is None or len(self.obstacles) == 0:
+            return points, normals
+        obs = self.obstacles
+        towards = unit(self.frame.point(self.frame.coords(obs)[0]) - obs)
+        return np.vstack([points, obs]), np.vstack([normals, towards])
 
     def rock(self) -> TargetSurface:
         """The surface without its steel: what is sprayed at its own normal and stand-off."""
