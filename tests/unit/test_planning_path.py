@@ -149,3 +149,23 @@ def test_a_gap_in_the_cloud_splits_an_arc_only_where_the_surface_is_unknown(smoo
     assert len(arcs) == 2
     joined = assemble([arcs], grid2, LocalSurface(cut.points, 0.03), pc, 0.33)
     assert not joined.spraying[np.flatnonzero(np.diff(joined.arc) != 0)].any()
+
+
+def test_spray_points_are_every_mutually_nearest_pair_of_neighbouring_slices(rough: World,
+                                                                           cfg: Config) -> None:
+    # the search skips the b points that are no a point's nearest: the pairs must be exactly
+    # those of the full definition (all distances between the slices, both ways)
+    surf, mid, pts, _, _ = _setup(rough, cfg, 9.0, 9.4)
+    tangents, _, _ = surf.frame.frame(mid)
+    centres = surf.frame.point(mid)
+    for m, p, t, c in zip(mid, pts, tangents, centres, strict=True):
+        a = surf.points[(surf.station >= m - 0.33) & (surf.station < m)]
+        b = surf.points[(surf.station >= m) & (surf.station < m + 0.33)]
+        d = np.linalg.norm(a[:, None, :] - b[None, :, :], axis=-1)
+        ab, ba = d.argmin(axis=1), d.argmin(axis=0)
+        mutual = np.flatnonzero(ba[ab] == np.arange(len(a)))
+        pa, pb = a[mutual], b[ab[mutual]]
+        f = ((c - pa) @ t) / ((pb - pa) @ t)
+        expected = pa + f[:, None] * (pb - pa)
+        assert len(p) == len(expected) > 100
+        assert np.allclose(np.sort(p, axis=0), np.sort(expected, axis=0), atol=1e-12)

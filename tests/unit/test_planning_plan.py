@@ -10,6 +10,7 @@ import pytest
 from daemon.config import Config
 from daemon.kinematics.chain import Chain
 from daemon.kinematics.solve import IKSolver
+from daemon.planning.deposition import deposit, sample_path
 from daemon.planning.plan import Plan, Required, plan_spray
 from daemon.planning.report import plan_json, plan_summary
 from daemon.planning.settings import SprayConfig
@@ -204,3 +205,22 @@ def test_postures_through_an_obstacle_are_solved_again_from_clear_neighbours(
     tip, axis = chain.nozzle(out[bad])
     assert np.max(np.linalg.norm(tip - P[bad], axis=1)) < 0.01
     assert np.min(np.sum(axis * D[bad], axis=1)) > np.cos(np.radians(1.0))
+
+
+def test_each_cells_predicted_thickness_does_not_depend_on_the_other_cells(plan: Plan,
+                                                                          short: SprayConfig
+                                                                          ) -> None:
+    # the map is deposited in parts (on two threads): a cell's thickness must be the same
+    # whichever cells it is computed with
+    dep = short.deposition
+    samples = sample_path(plan.path.positions, plan.path.directions, plan.timing.dt,
+                          plan.path.spraying, dep)
+    cells, normals, _ = plan.grid.cells(plan.mask)
+    whole = deposit(samples, cells, normals, dep, plan.standoff_m)
+    assert np.count_nonzero(whole) > 0.9 * len(cells)
+    cut = len(cells) // 3
+    parts = [deposit(samples, cells[sel], normals[sel], dep, plan.standoff_m)
+             for sel in (slice(0, cut), slice(cut, None))]
+    assert np.allclose(np.concatenate(parts), whole, rtol=1e-12, atol=0.0)
+    assert np.array_equal(deposit(samples, cells[:1], normals[:1], dep, plan.standoff_m),
+                          whole[:1])

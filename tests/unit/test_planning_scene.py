@@ -135,3 +135,16 @@ def test_local_surface_finds_the_plane_along_a_line() -> None:
     assert lateral.max() < 0.05
     _far, lat_far = local.probe(np.array([[3.0, 3.0, 0.5]]), np.array([[0.0, 0.0, -1.0]]))
     assert lat_far[0] > 1.0
+
+
+def test_a_selected_surface_keeps_the_tunnel_coordinates_of_its_points(smooth: World) -> None:
+    assert smooth.truth is not None
+    surf = surface_from_truth(smooth.truth, (9.0, 10.0), 0.05)
+    keep = surf.angle > 1.0
+    part = surf.select(keep)
+    s, th, r = surf.frame.coords(part.points)
+    assert np.allclose(part.station, s, atol=1e-12) and np.allclose(part.radius, r, atol=1e-12)
+    assert np.allclose(part.angle, lining_angle(th), atol=1e-12)
+    assert np.array_equal(part.normals, surf.normals[keep])
+    with pytest.raises(PlanningError, match="empty"):
+        surf.select(np.zeros(len(surf.points), dtype=bool))
