@@ -187,6 +187,8 @@ class LocalSurface:
     def __init__(self, points: F64, sigma: float, k: int = 24):
         self.points = points
         self.tree = cKDTree(points, balanced_tree=False)  # a median split builds twice as slowly
+        # the neighbours are gathered per coordinate: faster than gathering rows of (N, 3)
+        self.columns = [np.ascontiguousarray(points[:, k]) for k in range(3)]
         self.sigma = sigma
         self.k = min(k, len(points))
 
@@ -203,8 +205,8 @@ class LocalSurface:
             # two threads: the searches are most of the planner's path step
             dist, idx = self.tree.query(x, k=self.k, workers=2)
             idx = idx.reshape(len(x), -1)
-            d = self.points[idx] - x[:, None, :]
-            along = np.einsum("mkj,mj->mk", d, direction)
+            along = sum((col[idx] - x[:, k, None]) * direction[:, k, None]
+                        for k, col in enumerate(self.columns))
             lateral2 = np.maximum(dist.reshape(len(x), -1) ** 2 - along ** 2, 0.0)
             w = np.exp(-0.5 * lateral2 / self.sigma ** 2) + 1e-12
             x = x + (np.sum(w * along, axis=1) / np.sum(w, axis=1))[:, None] * direction
