@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.spatial.distance import cdist
 
 from daemon.config import Config
 from daemon.kinematics.geometry import angle_between
@@ -155,17 +156,20 @@ def test_spray_points_are_every_mutually_nearest_pair_of_neighbouring_slices(rou
                                                                            cfg: Config) -> None:
     # the search skips the b points that are no a point's nearest: the pairs must be exactly
     # those of the full definition (all distances between the slices, both ways)
-    surf, mid, pts, _, _ = _setup(rough, cfg, 9.0, 9.4)
+    assert rough.truth is not None
+    surf = surface_from_truth(rough.truth, (8.5, 10.0), 0.08)  # coarse: all distances are taken
+    mid = arc_stations(9.0, 9.4, 0.33, 0.05)
+    pts = spray_points(surf, mid, 0.33)
     tangents, _, _ = surf.frame.frame(mid)
     centres = surf.frame.point(mid)
     for m, p, t, c in zip(mid, pts, tangents, centres, strict=True):
         a = surf.points[(surf.station >= m - 0.33) & (surf.station < m)]
         b = surf.points[(surf.station >= m) & (surf.station < m + 0.33)]
-        d = np.linalg.norm(a[:, None, :] - b[None, :, :], axis=-1)
+        d = cdist(a, b)
         ab, ba = d.argmin(axis=1), d.argmin(axis=0)
         mutual = np.flatnonzero(ba[ab] == np.arange(len(a)))
         pa, pb = a[mutual], b[ab[mutual]]
         f = ((c - pa) @ t) / ((pb - pa) @ t)
         expected = pa + f[:, None] * (pb - pa)
-        assert len(p) == len(expected) > 100
+        assert len(p) == len(expected) > 50
         assert np.allclose(np.sort(p, axis=0), np.sort(expected, axis=0), atol=1e-12)
