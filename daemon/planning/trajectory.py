@@ -196,11 +196,15 @@ def solve_joints(solver: IKSolver, path: SprayPath, frame: TunnelFrame, cfg: Tra
             ok = ~np.isnan(q[:, 0])
             gap = np.full(n, np.inf)
             gap[ok] = clear.gap(q[ok])
-            near = np.flatnonzero(ok & (gap < clear.margin))
+            # a target the nozzle itself cannot reach clear of the cloud (under the duct, beside
+            # a person) is a hole whatever the links do: no posture is searched for it
+            fixable = obstacles.rock.nearest(P)[0] >= cfg.nozzle_clearance_m
+            near = np.flatnonzero(ok & fixable & (gap < clear.margin))
             if near.size:
                 q[near] = solver.clear_path(P[near], D[near], q[near], clear)
                 gap[near] = clear.gap(q[near])
-            q = _clear_from_neighbours(solver, P, D, q, chunks, clear, cfg.link_clearance_m, gap=gap)
+            q = _clear_from_neighbours(solver, P, D, q, chunks, clear, cfg.link_clearance_m, gap=gap,
+                                       fixable=fixable)
             q = solver.smooth_path(P, D, q)
     else:
         prev = start
@@ -220,7 +224,8 @@ def solve_joints(solver: IKSolver, path: SprayPath, frame: TunnelFrame, cfg: Tra
 
 def _clear_from_neighbours(solver: IKSolver, P: F64, D: F64, q_path: F64,
                            chunks: list[NDArray[np.int64]], clear: Clearance, limit_m: float,
-                           rounds: int = 2, gap: F64 | None = None) -> F64:
+                           rounds: int = 2, gap: F64 | None = None,
+                           fixable: NDArray[np.bool_] | None = None) -> F64:
     """Points whose links still come nearer the rock than ``limit_m`` (the checked clearance),
     solved again with the clearance goal from the nearest clear posture of the same arc.
 
@@ -228,7 +233,8 @@ def _clear_from_neighbours(solver: IKSolver, P: F64, D: F64, q_path: F64,
     behind the rock (the second boom through the crown near the boom) has no way out nearby, while
     a neighbour a few points along the arc reaches almost the same target clear of it. A new
     solution is kept where it converged and is clearer; each round starts from the last.
-    ``gap``: each posture's clearance (inf for NaN rows) if known."""
+    ``gap``: each posture's clearance (inf for NaN rows) if known; ``fixable``: the points worth
+    solving again (default all)."""
     q = np.array(q_path, dtype=float, copy=True)
     ok = ~np.isnan(q[:, 0])
     if gap is None:
@@ -236,11 +242,13 @@ def _clear_from_neighbours(solver: IKSolver, P: F64, D: F64, q_path: F64,
         gap[ok] = clear.gap(q[ok])
     else:
         gap = np.array(gap, dtype=float, copy=True)
+    worth = np.ones(len(q), dtype=bool) if fixable is None else fixable
     for _ in range(rounds):
-        bad = ok & (gap < limit_m)
+        fails = ok & (gap < limit_m)
+        bad = fails & worth
         seeds = q.copy()
         for c in chunks:
-            good, b = c[ok[c] & ~bad[c]], c[bad[c]]
+            good, b = c[ok[c] & ~fails[c]], c[bad[c]]
             if good.size and b.size:
                 seeds[b] = q[good[np.argmin(np.abs(b[:, None] - good[None, :]), axis=1)]]
         todo = np.flatnonzero(bad & np.any(seeds != q, axis=1))

@@ -6,11 +6,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
 from daemon.config import Config
 from daemon.kinematics.chain import Chain
 from daemon.kinematics.geometry import angle_between
 from daemon.perception.design import load_design
+from daemon.perception.filters import angular_spacing, stopped_share
 from daemon.perception.frame import transform
 from daemon.perception.pipeline import NOISE, OBJECT, PART_FACE, PART_FLOOR, PART_LINING, PerceptionError, process_scan
 from drivers.lidar.scan import CLUTTER_LABELS, LABEL, LINING_LABELS
@@ -77,6 +79,31 @@ def test_axis_centreline_and_cleaning_against_ground_truth(cfg: Config, scene: s
     assert c["input"] == len(points) and c["surface"] == len(r.points)
     assert c["removed_objects"] == int((r.voxel_class == OBJECT).sum())
     assert c["removed_noise"] == int((r.voxel_class == NOISE).sum())
+    # what stops the rays stays as obstacles for the boom (people, the duct), dust does not
+    assert r.obstacles is not None and len(r.obstacles) > 0
+    tree = cKDTree(r.obstacles)
+    for name in ("person", "duct"):
+        d, _ = tree.query(points[labels == LABEL[name]])
+        assert np.mean(d < 0.15) > 0.9, name
+    _, nearest = cKDTree(points).query(r.obstacles)
+    assert np.mean(labels[nearest] == LABEL["dust"]) < 0.02
+
+
+def test_stopped_share_tells_a_solid_object_from_dust() -> None:
+    """Rays from the sensor in a cone: a plate stops every ray in its directions; dust stops 2 %
+    of them and the rest reach the wall behind it. A dust return is alone in its cell of about
+    nine rays, so its share is about 1/9, far below the plate's and the 0.3 threshold."""
+    rng = np.random.default_rng(5)
+    d = rng.normal(size=(200_000, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    comp = np.full(len(d), -1)
+    plate = (d[:, 0] > 0.95) & (np.abs(d[:, 1]) < 0.2)
+    comp[plate] = 0
+    dust = ~plate & (rng.random(len(d)) < 0.02)
+    comp[dust] = 1
+    share = stopped_share(d, comp, np.array([0, 1]), angular_spacing(d), 3.0)
+    assert share[0] > 0.9
+    assert share[1] < 0.2
 
 
 def test_result_parametrises_the_surface_and_its_normals_face_inward(cfg: Config, straight

@@ -115,15 +115,16 @@ def test_json_has_exactly_the_documented_fields(plan: Plan, chain: Chain) -> Non
 
 
 def _with_extra(surface: TargetSurface, extra: np.ndarray) -> TargetSurface:
-    return TargetSurface(np.vstack([surface.points, extra]), surface.frame, surface.floor_depth,
-                         surface.boom_station, surface.face_station,
-                         np.vstack([surface.inward_normals(), np.tile([0.0, 0.0, -1.0], (len(extra), 1))]))
+    """The surface with ``extra`` as obstacles (as perception hands over its removed objects):
+    kept clear of, not sprayed."""
+    return TargetSurface(surface.points, surface.frame, surface.floor_depth, surface.boom_station,
+                         surface.face_station, surface.normals, surface.steel, extra)
 
 
 def test_the_boom_bends_around_an_obstacle_next_to_it(
         surface: TargetSurface, solver: IKSolver, short: SprayConfig, plan: Plan,
         chain: Chain) -> None:
-    """Something next to the main boom's head (a pipe, in the cloud but not to be sprayed): the
+    """Something next to the main boom's head (a pipe: an obstacle, not to be sprayed): the
     IK's clearance goal moves the boom off it while the nozzle stays on its targets."""
     elbow = chain.frames(plan.joints.q[40:43])[:, 5, :3, 3]  # the main boom's head
     grid = np.stack(np.meshgrid(*[np.linspace(-0.02, 0.02, 3)] * 3), -1).reshape(-1, 3)
@@ -148,6 +149,8 @@ def test_postures_too_close_to_an_obstacle_become_holes_with_a_reason(
     # every point is either reachable or says why not
     assert all((r is None) == ok for r, ok in zip(p.reason, p.reachable, strict=True))
     assert len(p.path) == len(plan.path)
+    # an obstacle is kept clear of, not sprayed: the path on the rock is the same
+    np.testing.assert_array_equal(p.path.positions, plan.path.positions)
     assert not p.reachable[40:43].any()
     assert all(p.reason[i].startswith("clearance: the nozzle") for i in range(40, 43))
     assert p.stats.mean_mm < plan.stats.mean_mm
@@ -224,3 +227,10 @@ def test_each_cells_predicted_thickness_does_not_depend_on_the_other_cells(plan:
     assert np.allclose(np.concatenate(parts), whole, rtol=1e-12, atol=0.0)
     assert np.array_equal(deposit(samples, cells[:1], normals[:1], dep, plan.standoff_m),
                           whole[:1])
+
+
+def test_obstacles_that_are_not_finite_points_are_refused(surface: TargetSurface) -> None:
+    for bad, match in ((np.array([[1.0, 2.0, np.nan]]), "NaN or infinite"), (np.ones((4, 2)), "must be")):
+        with pytest.raises(PlanningError, match=match):
+            TargetSurface(surface.points, surface.frame, surface.floor_depth, surface.boom_station,
+                          surface.face_station, surface.normals, surface.steel, bad)

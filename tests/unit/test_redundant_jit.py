@@ -93,11 +93,12 @@ def test_rock_queries_are_those_of_a_plain_bounded_kd_tree() -> None:
                               [[100.0, 0.0, 0.0], [-50.0, 40.0, 3.0]]])
     for cloud in (rock, rock.subset(0.2, 0.8)):
         d, idx = cloud.nearest(queries)
-        ref_d, ref_idx = cKDTree(cloud.points).query(queries, distance_upper_bound=cloud.bound)
+        ref_d, _ = cKDTree(cloud.points).query(queries, distance_upper_bound=cloud.bound)
         np.testing.assert_array_equal(np.isfinite(d), np.isfinite(ref_d))
         near = np.isfinite(ref_d)
         assert near.sum() > 1000 and (~near).sum() > 1000
         np.testing.assert_allclose(d[near], ref_d[near])
+        np.testing.assert_allclose(np.linalg.norm(cloud.points[idx[near]] - queries[near], axis=1), ref_d[near])
         np.testing.assert_array_equal(idx[~near], len(cloud.points))
     with pytest.raises(ValueError, match="distance grid"):
         rock.subset(0.1, 5.0)
