@@ -92,6 +92,13 @@ class IKSolver:
                 vals = (chain.lower[ja] + fa * chain.range[ja], chain.lower[jb] + fb * chain.range[jb])
                 self._seeders.append(FixedJointIK(chain, dict(zip(names, vals, strict=True))))
 
+    def warm(self) -> None:
+        """Load the compiled IK kernel now (its first use in a process loads it from numba's
+        cache, ~0.5 s, or compiles it, seconds, after an install), so that a plan does not."""
+        ch = self.chain
+        tip, axis = ch.nozzle(ch.mid)
+        self.polish.solve(tip[None], axis[None], ch.mid[None])
+
     # ------------------------------------------------------------------ single targets
     def solve_pose(self, T: ArrayLike, mode: Mode = "fixed", seed: ArrayLike | None = None,
                    prev_delta: ArrayLike | None = None) -> IKResult:

@@ -31,6 +31,7 @@ from pydantic import ValidationError
 
 from daemon.config import Config, format_validation_error
 from daemon.kinematics.chain import F64, Chain
+from daemon.kinematics.solve import IKSolver
 from daemon.perception.pipeline import PART_LINING, ScanResult
 from daemon.planning.settings import SprayConfig, TargetConfig
 from daemon.service.events import Event, EventLog, Level
@@ -150,6 +151,9 @@ class Service:
         self.events.subscribe(keep)
         self.reports = await self._in_io(store.recent_reports, 50)
         restored = await self._in_io(store.load_latch)
+        # the planner's compiled IK kernel is loaded before the control loop runs: loading (or,
+        # after an install, compiling) it holds the interpreter for up to seconds
+        await asyncio.to_thread(IKSolver(self.chain, self.cfg.machine.ik).warm)
         with self.lock:
             self.hw.configure()
             self.hw.activate()
