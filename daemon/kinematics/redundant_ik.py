@@ -30,6 +30,7 @@ from daemon.kinematics.geometry import angle_between, unit, wrap_angle
 from daemon.kinematics.settings import RedundantConfig
 
 _STALL_WINDOW = 25
+_CLEAR_PATIENCE = 15  # clearance-goal iterations without a millimetre's gain before it gives up
 
 
 @dataclass(frozen=True)
@@ -144,6 +145,8 @@ class RedundantIK:
         # error a stall window ago: a target whose error has not halved since is given up early
         # (an unreachable target would otherwise use the whole iteration budget)
         window_err = np.full(n, np.inf)
+        best_gap = np.full(n, -np.inf)  # the clearance goal's best gap so far, and iterations since
+        since_best = np.zeros(n, dtype=np.int64)
         eye = np.eye(m)
         for it in range(c.max_iterations):
             act = np.flatnonzero(~done)
@@ -157,10 +160,17 @@ class RedundantIK:
             shaping = np.full(act.size, it < c.null_iterations and c.null_gain > 0)
             grad = self._null_gradient(qa, seed[act]) if shaping.any() else np.zeros_like(qa)
             if clearance is not None and c.null_gain > 0 and it < c.clearance_iterations:
-                gq, gap = clearance.gradient(qa)
-                near = gap < clearance.margin
-                shaping |= near
-                grad = grad + c.weight_clearance * gq * self.scale
+                # a posture whose clearance has stopped improving is left to converge where it is
+                # (a target under the duct has no clear posture; its gradient would cost the rest)
+                live = np.flatnonzero(since_best[act] < _CLEAR_PATIENCE)
+                if live.size:
+                    gq, gap = clearance.gradient(qa[live])
+                    k = act[live]
+                    better = gap > best_gap[k] + 1e-3
+                    since_best[k] = np.where(better, 0, since_best[k] + 1)
+                    best_gap[k] = np.maximum(best_gap[k], gap)
+                    shaping[live] |= gap < clearance.margin
+                    grad[live] += c.weight_clearance * gq * self.scale
             grad = grad * shaping[:, None]
             fin = met & ~shaping
             err = np.linalg.norm(e, axis=1)
