@@ -210,31 +210,47 @@ def solve_pose(T: F64, c: F64, idx: I64, links: I64, par: F64, lim: F64, tol: F6
     one (q (1, 8, n) with NaN rows where a branch does not exist; exists, ok, in_limits, pos_err,
     ang_err (1, 8)), whether the pose is degenerate, and whether T was finite (if not, no branch
     is computed). The constants are those of :func:`constants`."""
-    n = idx.shape[0]
-    q = np.full((1, N_BRANCHES, n), np.nan)
-    exists = np.zeros((1, N_BRANCHES), dtype=np.bool_)
-    ok = np.zeros((1, N_BRANCHES), dtype=np.bool_)
-    in_limits = np.zeros((1, N_BRANCHES), dtype=np.bool_)
-    pos_err = np.full((1, N_BRANCHES), np.inf)
-    ang_err = np.full((1, N_BRANCHES), np.inf)
-    for i in range(4):
-        for j in range(4):
-            if not math.isfinite(T[i, j]):
-                return q, exists, ok, in_limits, pos_err, ang_err, False, False
-    degenerate = _branches(T, c, idx, q[0], exists[0])
+    q, exists, ok, in_limits, pos_err, ang_err, degenerate, finite = solve_poses(
+        T.reshape(1, 4, 4), c, idx, links, par, lim, tol, verify)
+    return q, exists, ok, in_limits, pos_err, ang_err, degenerate[0], finite[0]
+
+
+@numba.njit(cache=True)
+def solve_poses(Ts: F64, c: F64, idx: I64, links: I64, par: F64, lim: F64, tol: F64, verify: bool
+                ) -> tuple[F64, B1, B1, B1, F64, F64, B1, B1]:
+    """:func:`solve_pose` for poses Ts (N, 4, 4): the fields for a batch of N, degenerate (N,) and
+    finite (N,) (a pose with a non-finite entry gets no branch)."""
+    N, n = Ts.shape[0], idx.shape[0]
+    q = np.full((N, N_BRANCHES, n), np.nan)
+    exists = np.zeros((N, N_BRANCHES), dtype=np.bool_)
+    ok = np.zeros((N, N_BRANCHES), dtype=np.bool_)
+    in_limits = np.zeros((N, N_BRANCHES), dtype=np.bool_)
+    pos_err = np.full((N, N_BRANCHES), np.inf)
+    ang_err = np.full((N, N_BRANCHES), np.inf)
+    degenerate = np.zeros(N, dtype=np.bool_)
+    finite = np.ones(N, dtype=np.bool_)
     R = np.empty((3, 3))
     t = np.empty(3)
-    for k in range(N_BRANCHES):
-        if not exists[0, k]:
+    for m in range(N):
+        T = Ts[m]
+        for i in range(4):
+            for j in range(4):
+                if not math.isfinite(T[i, j]):
+                    finite[m] = False
+        if not finite[m]:
             continue
-        if verify:
-            pos_err[0, k], ang_err[0, k] = _fk_error(q[0, k], T, links, par, R, t)
-            ok[0, k] = pos_err[0, k] < tol[0] and ang_err[0, k] < tol[1]
-        else:
-            pos_err[0, k] = ang_err[0, k] = 0.0
-            ok[0, k] = True
-        inside = ok[0, k]
-        for j in range(n):
-            inside = inside and lim[0, j] - tol[2] <= q[0, k, j] <= lim[1, j] + tol[2]
-        in_limits[0, k] = inside
-    return q, exists, ok, in_limits, pos_err, ang_err, degenerate, True
+        degenerate[m] = _branches(T, c, idx, q[m], exists[m])
+        for k in range(N_BRANCHES):
+            if not exists[m, k]:
+                continue
+            if verify:
+                pos_err[m, k], ang_err[m, k] = _fk_error(q[m, k], T, links, par, R, t)
+                ok[m, k] = pos_err[m, k] < tol[0] and ang_err[m, k] < tol[1]
+            else:
+                pos_err[m, k] = ang_err[m, k] = 0.0
+                ok[m, k] = True
+            inside = ok[m, k]
+            for j in range(n):
+                inside = inside and lim[0, j] - tol[2] <= q[m, k, j] <= lim[1, j] + tol[2]
+            in_limits[m, k] = inside
+    return q, exists, ok, in_limits, pos_err, ang_err, degenerate, finite

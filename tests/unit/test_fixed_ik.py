@@ -306,16 +306,16 @@ def test_pose_of_wrong_shape_is_refused_clearly(chain: Chain, shape: tuple[int, 
 
 
 def test_importing_and_batch_solving_do_not_load_numba() -> None:
-    """numba costs ~0.5 s to import: only the first single-pose solve may load it, so start-up
-    (the CLI) and batch-only users do not pay for it."""
+    """numba costs ~0.5 s to import: only the first solve of a single pose or a few poses (up to
+    COMPILED_MAX) may load it, so start-up (the CLI) and large-batch users do not pay for it."""
     code = ("import sys, numpy as np\n"
             "from daemon.config import load_config\n"
             "from daemon.kinematics.chain import Chain\n"
             "from daemon.kinematics.fixed_ik import FixedJointIK\n"
             "ch = Chain.from_config(load_config().machine)\n"
             "ik = FixedJointIK(ch, {'swing': 0.0, 'tele2': 0.0})\n"
-            "ik.solve(ch.fk(np.zeros((2, 8))))\n"
-            "assert 'numba' not in sys.modules, 'numba imported before a single-pose solve'\n"
+            "ik.solve(ch.fk(np.zeros((100, 8))))\n"
+            "assert 'numba' not in sys.modules, 'numba imported before a small solve'\n"
             "ik.solve(ch.fk(np.zeros(8)))\n"
             "assert 'numba' in sys.modules\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=240)
