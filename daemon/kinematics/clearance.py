@@ -131,18 +131,30 @@ class Clearance:
         pts, _ = self._points(arr)
         return np.min(self._signed(pts)[0], axis=0)
 
-    def _signed(self, pts: F64) -> tuple[F64, F64]:
-        """Signed clearance (S, N) of sample points (S, N, 3) and their rock normals (S, N, 3)."""
+    def planes(self, q: ArrayLike) -> tuple[F64, F64]:
+        """Each link sample's nearest rock point (S, N, 3) and its inward normal (S, N, 3) for
+        postures q, the normal zero where no rock point is within the bound (the sample is clear)."""
+        arr, _ = self.chain.as_batch(q)
+        return self._planes(self._points(arr)[0])
+
+    def _planes(self, pts: F64) -> tuple[F64, F64]:
         S, N, _ = pts.shape
         flat = pts.reshape(-1, 3)
-        # a sample with no rock point within the bound is simply clear
         d, idx = self.rock.nearest(flat)
         near = np.isfinite(d)
-        s = np.full(len(flat), self.bound)
+        foot = np.zeros_like(flat)
         nrm = np.zeros_like(flat)
+        foot[near] = self.rock.points[idx[near]]
         nrm[near] = self.rock.normals[idx[near]]
-        s[near] = np.einsum("ij,ij->i", flat[near] - self.rock.points[idx[near]], nrm[near])
-        return s.reshape(S, N), nrm.reshape(S, N, 3)
+        return foot.reshape(S, N, 3), nrm.reshape(S, N, 3)
+
+    def _signed(self, pts: F64) -> tuple[F64, F64]:
+        """Signed clearance (S, N) of sample points (S, N, 3): the offset from each sample's
+        nearest rock point along that point's inward normal, the bound where no rock point is
+        within it; and the normals (S, N, 3; zero there)."""
+        foot, nrm = self._planes(pts)
+        near = np.any(nrm != 0.0, axis=2)
+        return np.where(near, np.einsum("snk,snk->sn", pts - foot, nrm), self.bound), nrm
 
     def gradient(self, q: F64) -> tuple[F64, F64]:
         """∇q h (N, n) and each posture's smallest clearance (N,)."""

@@ -30,6 +30,7 @@ from daemon.kinematics.geometry import angle_between, unit, wrap_angle
 from daemon.kinematics.settings import RedundantConfig
 
 _STALL_WINDOW = 25
+_PLANE_REFRESH = 4  # compiled clearance goal: iterations between look-ups of the rock
 _CLEAR_PATIENCE = 15  # clearance-goal iterations without a millimetre's gain before it gives up
 
 
@@ -68,7 +69,7 @@ class RedundantIK:
         # 5-D targets without a clearance goal go through the compiled kernel (redundant_jit.py);
         # False keeps them on the numpy path (the kernel's tests compare the two)
         self.compiled = True
-        self._jit: tuple[Any, tuple[Any, ...]] | None = None
+        self._jit: tuple[Any, tuple[Any, ...]] | None = None  # the kernel module and its constants
 
     def _task(self, q: F64, pt: F64, xt: F64, Rt: F64 | None) -> tuple[F64, F64, F64, F64]:
         """Task Jacobian in range units (N,m,n), error (N,m), position and angle errors.
@@ -129,16 +130,8 @@ class RedundantIK:
         if use_limits:
             seed = ch.clip(seed)
         n = pt.shape[0]
-        if Rt is None and use_limits and clearance is None and self.compiled:
-            if self._jit is None:
-                # imported on first use: numba takes ~0.5 s to import, which start-up should not pay
-                from daemon.kinematics import redundant_jit
-
-                self._jit = redundant_jit.solve_batch, redundant_jit.constants(self)
-            kernel, consts = self._jit
-            q, perr, aerr, iters, cond = kernel(np.ascontiguousarray(pt), np.ascontiguousarray(xt),
-                                                np.ascontiguousarray(seed), *consts)
-            return self._result(q, pt, perr, aerr, iters, cond)
+        if Rt is None and use_limits and self.compiled:
+            return self._solve_compiled(pt, xt, seed, clearance)
         q = seed.copy()
         iters = np.zeros(n, dtype=np.int64)
         done = np.zeros(n, dtype=bool)
@@ -211,6 +204,51 @@ class RedundantIK:
             done[act[fin]] = True
         _, _, perr, aerr = self._task(q, pt, xt, Rt)
         return self._result(q, pt, perr, aerr, iters)
+
+    def _solve_compiled(self, pt: F64, xt: F64, seed: F64, clearance: Clearance | None) -> RedundantResult:
+        """5-D targets through the compiled kernel (redundant_jit.py): the same iterations as the
+        numpy loop of :meth:`solve`. With ``clearance`` the kernel runs ``_PLANE_REFRESH``
+        iterations at a time; before each run the rock's nearest points to every link sample are
+        looked up, and within a run each sample's rock is the tangent plane at its nearest point
+        (a run moves a link a few centimetres)."""
+        if self._jit is None:
+            # imported on first use: numba takes ~0.5 s to import, which start-up should not pay
+            from daemon.kinematics import redundant_jit
+
+            self._jit = redundant_jit, redundant_jit.constants(self)
+        rj, (links, par, jt, c, ci) = self._jit
+        cfg, n = self.cfg, pt.shape[0]
+        P, X = np.ascontiguousarray(pt), np.ascontiguousarray(xt)
+        q = np.ascontiguousarray(seed, dtype=float).copy()
+        seed_c = q.copy()
+        done = np.zeros(n, dtype=bool)
+        iters = np.zeros(n, dtype=np.int64)
+        window = np.full(n, np.inf)
+        best = np.full(n, -np.inf)
+        since = np.zeros(n, dtype=np.int64)
+        jl = np.ascontiguousarray(self.chain.joint_link, dtype=np.int64)
+        it = 0
+        if clearance is not None and cfg.null_gain > 0:
+            end = min(cfg.clearance_iterations, cfg.max_iterations)
+            goal = np.array([clearance.margin, clearance.bound, cfg.weight_clearance, end, _CLEAR_PATIENCE],
+                            dtype=float)
+            S = len(clearance.seg)
+            seg = np.ascontiguousarray(clearance.seg, dtype=np.int64)
+            frac = np.ascontiguousarray(clearance.frac, dtype=float)
+            while it < end and not done.all():
+                act = np.flatnonzero(~done)
+                foot, nrm = np.zeros((n, S, 3)), np.zeros((n, S, 3))
+                f_a, n_a = clearance.planes(q[act])
+                foot[act], nrm[act] = f_a.transpose(1, 0, 2), n_a.transpose(1, 0, 2)
+                stop = min(it + _PLANE_REFRESH, end)
+                rj.iterate(P, X, seed_c, q, done, iters, window, best, since, it, stop, foot, nrm, goal,
+                           seg, frac, jl, links, par, jt, c, ci)
+                it = stop
+        none3 = np.zeros((n, 0, 3))
+        rj.iterate(P, X, seed_c, q, done, iters, window, best, since, it, cfg.max_iterations, none3,
+                   none3, np.zeros(0), np.zeros(0, dtype=np.int64), np.zeros(0), jl, links, par, jt, c, ci)
+        perr, aerr, cond = rj.finish(P, X, q, links, par, jt, c)
+        return self._result(q, pt, perr, aerr, iters, cond)
 
     def _result(self, q: F64, pt: F64, perr: F64, aerr: F64, iters: NDArray[np.int64],
                 cond: F64 | None = None) -> RedundantResult:

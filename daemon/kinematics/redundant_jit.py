@@ -69,15 +69,18 @@ def constants(ik: RedundantIK) -> tuple[I64, F64, F64, F64, I64]:
 
 @numba.njit(cache=True)
 def _task(q: F64, pt: F64, xt: F64, links: I64, par: F64, jt: F64, rot: float, Ju: F64, e: F64,
-          Z: F64, Og: F64, R: F64, t: F64) -> tuple[float, float]:
+          Z: F64, Og: F64, R: F64, t: F64, Ol: F64) -> tuple[float, float]:
     """Task Jacobian in range units into Ju (5, n) and the error into e (5,); returns the
-    position and angle errors. Z, Og (n, 3): joint axes and origins; R (3, 3) columns, t (3,)."""
+    position and angle errors. Z, Og (n, 3): joint axes and origins; Ol (L+1, 3): the origin of
+    every D-H frame (base first, the tip last); R (3, 3) columns, t (3,)."""
     n = q.shape[0]
     R[:, :] = 0.0
     R[0, 0] = R[1, 1] = R[2, 2] = 1.0
     t[:] = 0.0
     for i in range(links.shape[0]):
         kind, joint = links[i, 0], links[i, 1]
+        for m in range(3):
+            Ol[i, m] = t[m]
         if joint >= 0:
             for m in range(3):
                 Z[joint, m] = R[2, m]
@@ -98,6 +101,8 @@ def _task(q: F64, pt: F64, xt: F64, links: I64, par: F64, jt: F64, rot: float, J
             R[0, m] = c0
             R[1, m] = c1 * ca + c2 * sa
             R[2, m] = c2 * ca - c1 * sa
+    for m in range(3):
+        Ol[links.shape[0], m] = t[m]
     for j in range(n):
         z0, z1, z2 = Z[j, 0], Z[j, 1], Z[j, 2]
         if jt[J_REV, j] > 0:
@@ -176,44 +181,98 @@ def _cholesky_solve(A: F64, b: F64, L: F64, y: F64) -> None:
 
 
 @numba.njit(cache=True)
-def solve_batch(P: F64, X: F64, seeds: F64, links: I64, par: F64, jt: F64, c: F64, ci: I64
-                ) -> tuple[F64, F64, F64, I64, F64]:
-    """Targets (N, 3) tip positions and unit spray axes from seeds (N, n): q (N, n), position
-    and angle errors (N,) of the result, iterations (N,), conditioning (N,) of the result."""
-    N, n = seeds.shape
-    out = np.empty((N, n))
-    perr_out = np.empty(N)
-    aerr_out = np.empty(N)
-    iters = np.zeros(N, dtype=np.int64)
-    cond = np.empty(N)
+def _clear_gradient(Z: F64, Og: F64, Ol: F64, jl: I64, jt: F64, seg: I64, frac: F64, foot: F64,
+                    nrm: F64, margin: float, bound: float, g: F64) -> float:
+    """The clearance goal's gradient in joint units into g (n,), as Clearance.gradient for one
+    posture, each link sample's rock taken as the tangent plane at its nearest rock point found
+    earlier (foot, nrm (S, 3); a zero normal: no rock within the bound, the sample is clear).
+    Returns the smallest clearance of any sample."""
+    n = g.shape[0]
+    for j in range(n):
+        g[j] = 0.0
+    gap = np.inf
+    for s_ in range(seg.shape[0]):
+        k, f = seg[s_], frac[s_]
+        x0 = Ol[k, 0] + f * (Ol[k + 1, 0] - Ol[k, 0])
+        x1 = Ol[k, 1] + f * (Ol[k + 1, 1] - Ol[k, 1])
+        x2 = Ol[k, 2] + f * (Ol[k + 1, 2] - Ol[k, 2])
+        n0, n1, n2 = nrm[s_, 0], nrm[s_, 1], nrm[s_, 2]
+        if n0 == 0.0 and n1 == 0.0 and n2 == 0.0:
+            val = bound
+        else:
+            val = (x0 - foot[s_, 0]) * n0 + (x1 - foot[s_, 1]) * n1 + (x2 - foot[s_, 2]) * n2
+        gap = min(gap, val)
+        push = margin - val
+        if push <= 0.0:
+            continue
+        coef = -2.0 * push
+        for j in range(n):
+            li = jl[j]
+            if li > k:
+                continue  # a joint after the sample's segment does not move it
+            z0, z1, z2 = Z[j, 0], Z[j, 1], Z[j, 2]
+            # a joint before the segment moves the sample rigidly; the segment's own joint moves
+            # only its far end, so the sample by its fraction along it
+            w = 1.0 if li < k else f
+            if jt[J_REV, j] > 0:
+                e0, e1, e2 = (x0, x1, x2) if li < k else (Ol[k + 1, 0], Ol[k + 1, 1], Ol[k + 1, 2])
+                r0, r1, r2 = e0 - Og[j, 0], e1 - Og[j, 1], e2 - Og[j, 2]
+                v0, v1, v2 = z1 * r2 - z2 * r1, z2 * r0 - z0 * r2, z0 * r1 - z1 * r0
+            else:
+                v0, v1, v2 = z0, z1, z2
+            g[j] += coef * w * (n0 * v0 + n1 * v1 + n2 * v2)
+    return gap
+
+
+@numba.njit(cache=True)
+def iterate(P: F64, X: F64, seed: F64, q: F64, done: B1, iters: I64, window_err: F64,
+            best_gap: F64, since_best: I64, it0: int, it1: int, foot: F64, nrm: F64,
+            clear: F64, seg: I64, frac: F64, jl: I64, links: I64, par: F64, jt: F64, c: F64,
+            ci: I64) -> None:
+    """Iterations it0 … it1 − 1 of RedundantIK.solve for every target not done, in place on the
+    state (q (N, n), done, iters, window_err, the clearance goal's best_gap and since_best (N,));
+    seed (N, n) clipped. With ``clear`` = (margin, bound, weight, last iteration, patience) and
+    each target's samples' planes foot, nrm (N, S, 3), the clearance goal takes part as in the
+    numpy solver; an empty ``clear`` leaves it out."""
+    N, n = q.shape
     Ju, Jf = np.empty((5, n)), np.empty((5, n))
     e, y, b = np.empty(5), np.empty(5), np.empty(5)
     A, L = np.empty((5, 5)), np.zeros((5, 5))
     Z, Og = np.empty((n, 3)), np.empty((n, 3))
+    Ol = np.empty((links.shape[0] + 1, 3))
     R, t = np.empty((3, 3)), np.empty(3)
-    grad, gf, du, qn, qnew = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    grad, gc, gf, du, qn = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
     free = np.empty(n, dtype=np.bool_)
-    seed, q = np.empty(n), np.empty(n)
     rot = c[C_ROT]
+    use_clear = clear.shape[0] > 0
     for k in range(N):
-        for j in range(n):
-            seed[j] = min(max(seeds[k, j], jt[J_LO, j]), jt[J_HI, j])
-            q[j] = seed[j]
-        window_err = np.inf
-        for it in range(ci[I_MAX_IT]):
-            perr, aerr = _task(q, P[k], X[k], links, par, jt, rot, Ju, e, Z, Og, R, t)
+        qk, sk = q[k], seed[k]
+        for it in range(it0, it1):
+            if done[k]:
+                break
+            perr, aerr = _task(qk, P[k], X[k], links, par, jt, rot, Ju, e, Z, Og, R, t, Ol)
             met = perr < c[C_PTOL] and aerr < c[C_ATOL]
             shaping = it < ci[I_NULL_IT] and c[C_GAIN] > 0
             if shaping:
-                _null_gradient(q, seed, jt, c, ci, grad)
+                _null_gradient(qk, sk, jt, c, ci, grad)
+            else:
+                grad[:] = 0.0
+            if use_clear and c[C_GAIN] > 0 and it < clear[3] and since_best[k] < clear[4]:
+                gap = _clear_gradient(Z, Og, Ol, jl, jt, seg, frac, foot[k], nrm[k], clear[0],
+                                      clear[1], gc)
+                since_best[k] = 0 if gap > best_gap[k] + 1e-3 else since_best[k] + 1
+                best_gap[k] = max(best_gap[k], gap)
+                shaping = shaping or gap < clear[0]
+                for j in range(n):
+                    grad[j] += clear[2] * gc[j] * jt[J_SCALE, j]
             fin = met and not shaping
             err = math.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2 + e[3] ** 2 + e[4] ** 2)
             stalled = False
             if it > 0 and it % _STALL_WINDOW == 0:
-                stalled = err > 0.5 * window_err and not met
-                window_err = err
+                stalled = err > 0.5 * window_err[k] and not met
+                window_err[k] = err
             elif it == 0:
-                window_err = err
+                window_err[k] = err
             damping = c[C_DAMP] if shaping else c[C_DAMP] * 1e-3
             lam2 = damping * damping * min(1.0, err) + 1e-14
             for j in range(n):
@@ -251,9 +310,9 @@ def solve_batch(P: F64, X: F64, seeds: F64, links: I64, par: F64, jt: F64, c: F6
                         du[j] -= c[C_GAIN] * (gf[j] - acc)
                 any_limit = False
                 for j in range(n):
-                    qn[j] = q[j] + du[j] * jt[J_SCALE, j]
+                    qn[j] = qk[j] + du[j] * jt[J_SCALE, j]
                     pushing = (qn[j] < jt[J_LO, j] and du[j] < 0) or (qn[j] > jt[J_HI, j] and du[j] > 0)
-                    at = q[j] <= jt[J_LO, j] + 1e-12 or q[j] >= jt[J_HI, j] - 1e-12
+                    at = qk[j] <= jt[J_LO, j] + 1e-12 or qk[j] >= jt[J_HI, j] - 1e-12
                     if pushing and at:
                         free[j] = False
                         any_limit = True
@@ -263,21 +322,27 @@ def solve_batch(P: F64, X: F64, seeds: F64, links: I64, par: F64, jt: F64, c: F6
             for j in range(n):
                 scale = max(scale, abs(du[j]) / jt[J_STEP, j])
             scale = max(scale, 1.0)
-            for j in range(n):
-                qnew[j] = min(max(q[j] + du[j] / scale * jt[J_SCALE, j], jt[J_LO, j]), jt[J_HI, j])
             if not fin:
                 for j in range(n):
-                    q[j] = qnew[j]
+                    qk[j] = min(max(qk[j] + du[j] / scale * jt[J_SCALE, j], jt[J_LO, j]), jt[J_HI, j])
             iters[k] = it + 1
             if fin or stalled:
-                break
-        perr, aerr = _task(q, P[k], X[k], links, par, jt, rot, Ju, e, Z, Og, R, t)
-        for j in range(n):
-            out[k, j] = q[j]
-        perr_out[k] = perr
-        aerr_out[k] = aerr
-        # conditioning as Chain.conditioning: σmin/σmax of the task Jacobian times the ranges,
-        # from the eigenvalues of its 5×5 Gram matrix
+                done[k] = True
+
+
+@numba.njit(cache=True)
+def finish(P: F64, X: F64, q: F64, links: I64, par: F64, jt: F64, c: F64) -> tuple[F64, F64, F64]:
+    """Position and angle errors (N,) of the postures q (N, n), and their conditioning as
+    Chain.conditioning: σmin/σmax of the task Jacobian times the ranges, from the eigenvalues of
+    its 5×5 Gram matrix."""
+    N, n = q.shape
+    perr, aerr, cond = np.empty(N), np.empty(N), np.empty(N)
+    Ju, e, A = np.empty((5, n)), np.empty(5), np.empty((5, 5))
+    Z, Og = np.empty((n, 3)), np.empty((n, 3))
+    Ol = np.empty((links.shape[0] + 1, 3))
+    R, t = np.empty((3, 3)), np.empty(3)
+    for k in range(N):
+        perr[k], aerr[k] = _task(q[k], P[k], X[k], links, par, jt, c[C_ROT], Ju, e, Z, Og, R, t, Ol)
         for r in range(5):
             for s in range(5):
                 acc = 0.0
@@ -286,4 +351,4 @@ def solve_batch(P: F64, X: F64, seeds: F64, links: I64, par: F64, jt: F64, c: F6
                 A[r, s] = acc
         lam = np.linalg.eigvalsh(A)
         cond[k] = math.sqrt(max(lam[0], 0.0) / max(lam[4], 1e-300))
-    return out, perr_out, aerr_out, iters, cond
+    return perr, aerr, cond

@@ -116,3 +116,61 @@ def test_an_even_smoothing_window_is_refused(cfg: Config) -> None:
     data["path_smooth_window"] = 8
     with pytest.raises(ValueError, match="must be odd"):
         IKConfig.model_validate(data)
+
+
+def _crown_case(chain: Chain) -> tuple[np.ndarray, ...]:
+    """Targets below a flat crown at 6 m whose solutions put a link through it, and the crown
+    as a rock cloud (points 5 cm apart, normals down)."""
+    rng = np.random.default_rng(21)
+    q = rng.uniform(chain.lower, chain.upper, size=(4000, chain.n))
+    tip, axis = chain.nozzle(q)
+    frames = chain.frames(q)[:, :, :3, 3]
+    through = (tip[:, 2] < 5.0) & (frames[:, :, 2].max(axis=1) > 6.1)
+    P, X, S = tip[through][:60], axis[through][:60], q[through][:60]
+    g = np.arange(-12.0, 12.0, 0.05)
+    xx, yy = np.meshgrid(g, g)
+    crown = np.column_stack([xx.ravel(), yy.ravel(), np.full(xx.size, 6.0)])
+    return P, X, S, crown, np.tile([0.0, 0.0, -1.0], (len(crown), 1))
+
+
+def test_kernel_with_the_clearance_goal_matches_the_numpy_solver(solver: IKSolver, chain: Chain,
+                                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    """With the rock looked up every iteration the compiled clearance goal is the numpy one: the
+    same postures converge to the same joints in the same iterations; both lower the links."""
+    from daemon.kinematics import redundant_ik
+    from daemon.kinematics.clearance import Clearance
+
+    P, X, S, crown, down = _crown_case(chain)
+    assert len(P) >= 20
+    clear = Clearance(chain, RockCloud(crown, down, 0.05, 0.5), 0.125)
+    monkeypatch.setattr(redundant_ik, "_PLANE_REFRESH", 1)
+    ik = solver.redundant
+    ik.compiled = True
+    a = ik.solve(P, X, S, clearance=clear)
+    ik.compiled = False
+    try:
+        b = ik.solve(P, X, S, clearance=clear)
+    finally:
+        ik.compiled = True
+    np.testing.assert_array_equal(a.converged, b.converged)
+    np.testing.assert_array_equal(a.iterations, b.iterations)
+    ok = a.converged
+    assert ok.mean() > 0.5
+    np.testing.assert_allclose(a.q[ok], b.q[ok], atol=1e-6)
+    before = clear.gap(S)
+    assert np.median(clear.gap(a.q[ok]) - before[ok]) > 0.05
+
+
+def test_compiled_clearance_goal_with_planes_keeps_the_task_and_clears_the_links(
+        solver: IKSolver, chain: Chain) -> None:
+    """The shipped setting (the rock looked up every few iterations): targets met, links lower."""
+    from daemon.kinematics.clearance import Clearance
+
+    P, X, S, crown, down = _crown_case(chain)
+    clear = Clearance(chain, RockCloud(crown, down, 0.05, 0.5), 0.125)
+    res = solver.redundant.solve(P, X, S, clearance=clear)
+    ok = res.converged
+    assert ok.mean() > 0.5
+    tip, axis = chain.nozzle(res.q[ok])
+    assert np.max(np.linalg.norm(tip - P[ok], axis=1)) < 1e-6
+    assert np.median(clear.gap(res.q[ok]) - clear.gap(S)[ok]) > 0.05
