@@ -310,11 +310,15 @@ def plan_spray(surface: TargetSurface, solver: IKSolver, cfg: SprayConfig,
     add per cell (re-planning deficits) instead of the configured layer; ``design_radius(angles)``
     for ``fill_overbreak``; ``seed``: the boom's joints now (the first point starts near them)."""
     step = on_step or (lambda _name: None)
-    geo = plan_geometry(surface, cfg, required, design_radius, step)
-    sched = plan_schedule(geo, cfg, required is not None)
-    step("schedule")
-    obstacles = (Obstacles(*surface.clearance_cloud(), cfg.trajectory)
-                 if cfg.trajectory.clearance else None)
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        # the obstacles (thinning, distance grid, tree: mostly outside the interpreter) are built
+        # on a worker thread while the geometry is planned
+        building = (pool.submit(lambda: Obstacles(*surface.clearance_cloud(), cfg.trajectory))
+                    if cfg.trajectory.clearance else None)
+        geo = plan_geometry(surface, cfg, required, design_radius, step)
+        sched = plan_schedule(geo, cfg, required is not None)
+        step("schedule")
+        obstacles = None if building is None else building.result()
     joints = solve_joints(solver, geo.path, geo.grid.frame, cfg.trajectory, seed, obstacles)
     step("ik")
     reachable = joints.reachable.copy()
