@@ -153,7 +153,10 @@ class Service:
         restored = await self._in_io(store.load_latch)
         # the planner's compiled IK kernel is loaded before the control loop runs: loading (or,
         # after an install, compiling) it holds the interpreter for up to seconds
+        t0 = time.monotonic()
         await asyncio.to_thread(IKSolver(self.chain, self.cfg.machine.ik).warm)
+        self.events.add("info", "state", f"planner's compiled IK kernel ready in {time.monotonic() - t0:.1f} s "
+                        "(compiled on the first start after an install, then loaded from its cache)")
         with self.lock:
             self.hw.configure()
             self.hw.activate()
