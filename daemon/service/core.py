@@ -319,6 +319,7 @@ class Service:
             self.events.add("info", "job", f"scan {job.id} done: {len(scan)} points, {lining} on "
                             "the lining")
             self.view.send("show_cloud", result.points)
+            self.view.send("show_obstacles", np.zeros((0, 3)) if result.obstacles is None else result.obstacles)
 
     def _spray_config(self, target: dict[str, Any]) -> SprayConfig:
         base = self.cfg.spray

@@ -61,12 +61,13 @@ P = ParamSpec("P")
 BOOM_COLOUR = (230, 120, 20)
 GHOST_COLOUR = (120, 170, 230)
 CONE_COLOUR = (90, 200, 255)
+OBSTACLE_COLOUR = (255, 0, 200)  # magenta: what the boom keeps clear of and never sprays
 
 # panel checkbox -> the node it shows or hides; the two surfaces are shown one at a time
 SURFACES = {"cloud": "/cloud", "thickness": "/thickness"}
-LAYERS = {**SURFACES, "path": "/path", "ghost": "/ghost"}
-LAYER_LABELS = {"cloud": "scan cloud", "thickness": "thickness", "path": "planned path",
-                "ghost": "planned posture"}
+LAYERS = {**SURFACES, "obstacles": "/obstacles", "path": "/path", "ghost": "/ghost"}
+LAYER_LABELS = {"cloud": "scan cloud", "thickness": "thickness", "obstacles": "obstacles",
+                "path": "planned path", "ghost": "planned posture"}
 
 
 class VizError(RuntimeError):
@@ -355,6 +356,28 @@ class SceneView:
                 bar.content = colour_bar_html(title, st.thickness_min_mm, st.thickness_max_mm,
                                               "mm", st.thickness_colormap)
                 bar.visible = True
+
+    @_guarded
+    def show_obstacles(self, points: F64) -> None:
+        """Show the scan's obstacles (the duct, vehicles, people: replacing the last) in one
+        colour; none given removes them."""
+        if self._server is None:
+            return
+        st = self.settings
+        pts = check_points(points, "obstacles", min_rows=0)
+        pick = subsample(pts.shape[0], st.max_points, st.subsample_seed)
+        pts = pts if pick is None else pts[pick]
+        with self._holding() as server:
+            if server is None:
+                return
+            if len(pts) == 0:
+                self._replace("/obstacles", None)
+                return
+            origin, local = local_frame(pts)
+            self._replace("/obstacles", server.scene.add_point_cloud(
+                "/obstacles", local, np.tile(np.array(OBSTACLE_COLOUR, np.uint8), (len(local), 1)),
+                point_size=1.5 * st.point_size_m, precision="float32", position=origin,
+                visible=self._wanted("obstacles")))
 
     @_guarded
     def show_path(self, positions: F64, directions: F64, reachable: NDArray[np.bool_]) -> None:

@@ -305,3 +305,18 @@ def test_panel_toggles_hide_and_show_their_layer_through_pose_updates(view: Scen
     for cb in box._impl.update_cb:
         cb(None)
     assert not node(view, "/ghost").visible  # ticked, but no planned posture to show
+
+
+def test_obstacles_are_drawn_in_their_colour_and_none_removes_them(view: SceneView) -> None:
+    from daemon.viz.scene import OBSTACLE_COLOUR
+
+    rng = np.random.default_rng(4)
+    pts = rng.uniform([6, -2, 4], [14, 2, 6], (500, 3))
+    view.show_obstacles(pts)
+    cloud = node(view, "/obstacles")
+    assert np.abs(cloud.position + cloud.points - pts).max() < 1e-5
+    assert np.array_equal(cloud.colors, np.tile(OBSTACLE_COLOUR, (500, 1)))
+    view.show_obstacles(np.zeros((0, 3)))
+    assert "/obstacles" not in view._server.scene._handle_from_node_name  # type: ignore[union-attr]
+    view.show_obstacles(np.array([[1.0, 2.0, np.nan]]))  # logged, not raised; nothing drawn
+    assert "/obstacles" not in view._server.scene._handle_from_node_name  # type: ignore[union-attr]
