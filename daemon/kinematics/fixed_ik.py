@@ -37,7 +37,6 @@ numpy's per-call cost would dominate at n = 1.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -168,7 +167,7 @@ class FixedJointIK:
         self.d11, self.a11 = Lti.d, Lti.a
         self.z10_in_11 = np.array([0.0, np.sin(Lti.alpha), np.cos(Lti.alpha)])
         self.idx = dict(zip(("slew", "lift", "tele", "pitch", "roll", "tilt"), self.free, strict=True))
-        self._jit: tuple[Callable[..., Any], tuple[NDArray[Any], ...]] | None = None
+        self._jit: tuple[Any, tuple[NDArray[Any], ...]] | None = None  # fixed_ik_jit and its constants
 
     # ------------------------------------------------------------------ solve
     def _in_frame1(self, vec: F64, c1: F64, s1: F64) -> F64:
@@ -188,6 +187,9 @@ class FixedJointIK:
             T = T[None]
         if T.ndim != 3 or T.shape[1:] != (4, 4):
             raise PoseError(f"poses must be (4, 4) or (N, 4, 4), got shape {T.shape}")
+        if T.shape[0] == 1:
+            q, exists, ok, in_limits, pos_err, ang_err, degenerate = self._compiled(T[0], verify)
+            return FixedSolutions(q, exists, ok, in_limits, pos_err, ang_err, np.array([degenerate]))
         if T.shape[0] <= COMPILED_MAX:
             return self._compiled_batch(T, verify)
         if not np.isfinite(T).all():
@@ -285,36 +287,40 @@ class FixedJointIK:
         q, exists, *_, degenerate = self._compiled(T, verify=False)
         return q[0], exists[0], degenerate
 
-    def _kernel(self) -> tuple[Callable[..., Any], tuple[NDArray[Any], ...]]:
+    def _kernel(self) -> tuple[Any, tuple[NDArray[Any], ...]]:
+        """The compiled kernels' module (fixed_ik_jit) and this solver's constants for them."""
         if self._jit is None:
             # imported on first use: numba takes ~0.5 s to import, which start-up should not pay
             from daemon.kinematics import fixed_ik_jit
 
-            self._jit = fixed_ik_jit.solve_poses, fixed_ik_jit.constants(self)
+            self._jit = fixed_ik_jit, fixed_ik_jit.constants(self)
         return self._jit
 
     def _compiled(self, T: ArrayLike, verify: bool) -> tuple[F64, NDArray[np.bool_], NDArray[np.bool_],
                                                             NDArray[np.bool_], F64, F64, bool]:
-        """One pose by the compiled kernel, fixed_ik_jit.solve_poses: the same maths as
+        """One pose by the compiled kernel, fixed_ik_jit.solve_pose: the same maths as
         :meth:`_solve` and :meth:`_check`, branch by branch (tests/unit/test_fixed_ik.py checks that
         both give the same branches), since numpy's per-call cost would dominate at n = 1.
         Returns the fields of FixedSolutions for a batch of one, the degenerate flag a bool."""
+        jit, consts = self._kernel()
         Tm = np.ascontiguousarray(T, dtype=np.float64)
         if Tm.shape != (4, 4):
             raise PoseError(f"a pose must be a 4×4 matrix, got shape {Tm.shape}")
-        sol = self._compiled_batch(Tm[None], verify)
-        return sol.q, sol.exists, sol.ok, sol.in_limits, sol.pos_err, sol.ang_err, bool(sol.degenerate[0])
+        q, exists, ok, in_limits, pos_err, ang_err, degenerate, finite = jit.solve_pose(Tm, *consts, verify)
+        if not finite:
+            raise PoseError("the pose has non-finite entries")
+        return q, exists, ok, in_limits, pos_err, ang_err, degenerate
 
     def _compiled_batch(self, T: F64, verify: bool) -> FixedSolutions:
-        """A few poses (N, 4, 4) by the compiled kernel (below ``COMPILED_MAX`` poses numpy's
-        per-call cost outweighs its vectorisation); PoseError for a non-finite entry."""
-        kernel, consts = self._kernel()
-        q, exists, ok, in_limits, pos_err, ang_err, degenerate, finite = kernel(
+        """A few poses (N, 4, 4) by the compiled kernel fixed_ik_jit.solve_poses (below
+        ``COMPILED_MAX`` poses numpy's per-call cost outweighs its vectorisation); PoseError for a
+        non-finite entry."""
+        jit, consts = self._kernel()
+        q, exists, ok, in_limits, pos_err, ang_err, degenerate, finite = jit.solve_poses(
             np.ascontiguousarray(T, dtype=np.float64), *consts, verify)
         if not finite.all():
             bad = np.flatnonzero(~finite)
-            what = "the pose has" if len(T) == 1 else f"{bad.size} pose(s) have"
-            raise PoseError(f"{what} non-finite entries" + ("" if len(T) == 1 else f", the first is pose {bad[0]}"))
+            raise PoseError(f"{bad.size} pose(s) have non-finite entries, the first is pose {bad[0]}")
         return FixedSolutions(q, exists, ok, in_limits, pos_err, ang_err, degenerate)
 
     def _check(self, q: F64, exists: NDArray[np.bool_], T: F64, degenerate: NDArray[np.bool_],
