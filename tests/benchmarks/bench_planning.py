@@ -31,6 +31,7 @@ from daemon.kinematics.solve import IKSolver
 from daemon.perception.design import load_design
 from daemon.perception.frame import pose_of, transform
 from daemon.perception.pipeline import process_scan
+from daemon.perception.scans import perceive
 from daemon.planning.deposition import footprint_sigma
 from daemon.planning.plan import Plan, lay_layer, plan_geometry, plan_schedule, plan_spray
 from daemon.planning.settings import SprayConfig
@@ -57,6 +58,8 @@ class Timer:
 
 
 _BEHIND_M = -1.0  # where the true rock handed to the planner starts (m from the boom)
+# the second scan's pose: the first's ([sim.lidar] joints) lifted a little, both telescopes run out
+_SECOND_SCAN = (0.0, 0.25, 2.8, -0.25, 0.0, 1.8, 0.0, 0.0)
 
 
 class TrueNormals:
@@ -250,6 +253,23 @@ def main() -> None:
     got = report_plan("perception's cloud", pplan, world, chain, normals, timer, True, tol)
     print(f"  ratio: planning / perception time {got['time'] / t_perc:.2f}×; CV perception / "
           f"truth {got['cv'] / max(ref['cv'], 1e-9):.2f}×")
+
+    # 4b. two scans: the second from the boom run out along the tunnel, which sees the rock that
+    # the steel arches hide from the first (merged by FK, then ICP)
+    q2 = np.array(_SECOND_SCAN)
+    pose2, _ = lidar_poses(chain, cfg.machine.lidar_mount, lc, q2)
+    scan2 = lidar.scan(pose2, seed=8)
+    t0 = time.perf_counter()
+    result2 = perceive([scan.points, scan2.points], cfg.perception,
+                       load_design(cfg.perception.design, cfg.directory), chain,
+                       cfg.machine.lidar_mount, [q0, q2], lc.mount_error_rpy_deg)
+    t_perc2 = time.perf_counter() - t0
+    print(f"two scans: the second at joints {list(_SECOND_SCAN)} (sensor at "
+          f"{np.round(pose2[:3, 3], 2).tolist()} m), merged and perceived in {t_perc2:.2f} s")
+    timer = Timer()
+    plan2 = plan_spray(surface_from_scan(result2), solver, sc, seed=q0, on_step=timer)
+    two = report_plan("perception's cloud from two scans", plan2, world, chain, normals, timer, True, tol)
+    print(f"  ratio: CV two scans / one scan {two['cv'] / max(got['cv'], 1e-9):.2f}×")
 
     # 5. where the boom stands: the same section length at other distances
     if not args.quick:
