@@ -119,15 +119,18 @@ def angular_spacing(directions: F64) -> float:
     return float(np.sqrt(occupied * (4 * np.pi / (nz * naz)) / n))
 
 
-def stopped_share(directions: F64, comp: I64, candidates: I64, spacing: float,
-                  cell_spacings: float) -> F64:
-    """For returns with directions (N, 3) from the sensor and the component of each (−1: none),
-    the share of the rays in each candidate component's directions that it stops: over angular
-    cells ``cell_spacings`` × the scan's angular ``spacing`` wide, the component's returns in a
-    cell over all returns in it, averaged over the component's returns. A solid object (a duct, a
-    vehicle, a person) stops nearly every ray in its directions; dust in the air stops a few
-    percent and the rest reach the lining behind it. Returns (len(candidates),), NaN for a
-    component with no return."""
+def stopped_share(directions: F64, comp: I64, spacing: float, cell_spacings: float,
+                  scan: I64 | None = None) -> F64:
+    """For returns with directions (N, 3) from their sensor and the component of each (−1: none),
+    the share of the rays in each return's direction that its component stops: over angular
+    cells ``cell_spacings`` × the scan's angular ``spacing`` wide, the component's returns in the
+    return's cell over all returns in it. A solid object (a duct, a vehicle, a person) stops
+    nearly every ray in its directions; dust in the air stops a few percent and the rest reach
+    the lining behind it, so a dust return is about alone in its cell (share ≈ 1 / rays per
+    cell) even where it touches a solid object's component; a cell counts at least half the rays
+    it holds at that spacing (where rays found nothing within range). ``scan`` (N,): which scan of a merged
+    cloud each return is from (cells are per scan: each scan's own rays). Returns (N,), NaN for
+    returns of no component."""
     norm = np.maximum(np.linalg.norm(directions, axis=1), 1e-12)
     el = np.arcsin(np.clip(directions[:, 2] / norm, -1.0, 1.0))
     az = np.arctan2(directions[:, 1], directions[:, 0])
@@ -140,18 +143,16 @@ def stopped_share(directions: F64, comp: I64, candidates: I64, spacing: float,
     per_row = np.maximum(1, np.ceil(2 * np.pi * np.cos(centre) / step)).astype(np.int64)
     first = np.concatenate([[0], np.cumsum(per_row)[:-1]])
     col = np.minimum(((az + np.pi) / (2 * np.pi) * per_row[row]).astype(np.int64), per_row[row] - 1)
-    ids, cell_c = np.unique(first[row] + col, return_inverse=True)
-    total = np.bincount(cell_c, minlength=len(ids)).astype(float)
-    slot = np.full(int(max(comp.max(initial=-1), candidates.max(initial=-1))) + 1, -1, np.int64)
-    slot[candidates] = np.arange(len(candidates))
+    cell = first[row] + col
+    if scan is not None:
+        cell = cell + np.asarray(scan, dtype=np.int64) * (int(first[-1]) + int(per_row[-1]))
+    ids, cell_c = np.unique(cell, return_inverse=True)
+    # at least half the rays a cell holds at the scan's spacing: where the rays found nothing
+    # within range (cropped, dropped out), a lone dust return must not stop "all" of them
+    total = np.maximum(np.bincount(cell_c, minlength=len(ids)), 0.5 * cell_spacings ** 2)
+    share = np.full(len(directions), np.nan)
     mine = np.flatnonzero(comp >= 0)
-    mine = mine[slot[comp[mine]] >= 0]
-    k = slot[comp[mine]]
-    pair, pair_c = np.unique(k * len(ids) + cell_c[mine], return_inverse=True)
-    count = np.bincount(pair_c, minlength=len(pair)).astype(float)
-    share = count / total[pair % len(ids)]
-    owner = pair // len(ids)
-    num = np.bincount(owner, weights=count * share, minlength=len(candidates))
-    den = np.bincount(owner, weights=count, minlength=len(candidates))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return num / den
+    _, pair_c, count = np.unique(comp[mine] * len(ids) + cell_c[mine], return_inverse=True,
+                                 return_counts=True)
+    share[mine] = count[pair_c] / total[cell_c[mine]]
+    return share

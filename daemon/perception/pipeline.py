@@ -142,17 +142,20 @@ def _dot(a: F64, b: F64) -> F64:
 
 
 def process_scan(points: F64, cfg: PerceptionConfig, design: DesignProfile,
-                 sensor: F64 | None = None, clock: Callable[[], float] | None = None
-                 ) -> ScanResult:
-    """The cleaned surface, axis, centreline and slices of one (merged) scan; see the module."""
+                 sensor: F64 | None = None, clock: Callable[[], float] | None = None,
+                 rays: tuple[F64, I64] | None = None) -> ScanResult:
+    """The cleaned surface, axis, centreline and slices of one (merged) scan; see the module.
+    ``rays``: for a merged scan, the sensor positions (K, 3) and which one saw each point (N,),
+    so that the solid-object test follows each scan's own rays (default: every point from
+    ``sensor``)."""
     try:
-        return _process(points, cfg, design, sensor, clock)
+        return _process(points, cfg, design, sensor, clock, rays)
     except (AxisError, DesignError, FilterError, GridError) as exc:
         raise PerceptionError(str(exc)) from None
 
 
 def _process(points: F64, cfg: PerceptionConfig, design: DesignProfile, sensor: F64 | None,
-             clock: Callable[[], float] | None) -> ScanResult:
+             clock: Callable[[], float] | None, rays: tuple[F64, I64] | None) -> ScanResult:
     tm = _Timer(clock)
     pts = np.asarray(points, dtype=float)
     n_in = len(pts)
@@ -314,12 +317,25 @@ def _process(points: F64, cfg: PerceptionConfig, design: DesignProfile, sensor: 
         cand = np.flatnonzero((cls == OBJECT) | (cls == NOISE))
         obstacles = np.zeros((0, 3))
         if cand.size:
-            comp_c, sizes_c = components(slu_q[cand], ob.grid_m)
+            comp_c, _ = components(slu_q[cand], ob.grid_m)
             comp_q = np.full(len(q), -1, np.int64)
             comp_q[cand] = comp_c
-            share = stopped_share(p, comp_q[vox], np.arange(len(sizes_c)), spacing,
-                                  ob.solid_cell_spacings)
-            obstacles = q[cand[(share >= ob.solid_share)[comp_c]]] + origin
+            if rays is None:
+                ray_dir, scan_of, ray_spacing = p, np.zeros(len(p), dtype=np.int64), spacing
+            else:
+                sensors, which = np.asarray(rays[0], dtype=float), np.asarray(rays[1], dtype=np.int64)
+                scan_of = which if sel is None else which[sel]
+                ray_dir = p + origin - sensors[scan_of]
+                # one scan's own angular spacing (the merged cloud is denser than any one scan)
+                own = ray_dir[scan_of == 0]
+                ray_spacing = angular_spacing(own[:: max(1, len(own) // 200_000)])
+            share = stopped_share(ray_dir, comp_q[vox], ray_spacing, ob.solid_cell_spacings, scan_of)
+            # a voxel is solid by its returns' mean share
+            mine = np.isfinite(share)
+            num = np.bincount(vox[mine], weights=share[mine], minlength=len(q))
+            den = np.bincount(vox[mine], minlength=len(q))
+            solid_q = num >= ob.solid_share * np.maximum(den, 1)
+            obstacles = q[cand[solid_q[cand]]] + origin
     lining_frac = np.count_nonzero(cls == PART_LINING) / len(q)
     if lining_frac < 0.2:
         raise PerceptionError(f"no tunnel found: only {100 * lining_frac:.0f} % of the points lie "

@@ -22,18 +22,18 @@ def scans_to_base(clouds: Sequence[F64], chain: Chain, mount: MountConfig,
                   poses: Sequence[ArrayLike] | None, frame_range_m: tuple[float, float],
                   rpy_correction_deg: ArrayLike = (0.0, 0.0, 0.0)) -> tuple[list[F64], F64 | None]:
     """Clouds in the LiDAR's frame, taken at joints ``poses[i]``, in the base frame with returns
-    outside ``frame_range_m`` (min, max from the sensor) dropped; and the first sensor position.
+    outside ``frame_range_m`` (min, max from the sensor) dropped; and the sensor positions (K, 3).
     Without poses the clouds are already in the base frame and pass unchanged."""
     if not poses:
         return list(clouds), None
     lo, hi = frame_range_m
-    out, sensor = [], None
+    out, sensors = [], []
     for pts, q in zip(clouds, poses, strict=True):
         T = pose_of(chain, mount, q, rpy_correction_deg)
         r2 = np.einsum("ij,ij->i", pts, pts)
         out.append(transform(pts[(r2 >= lo ** 2) & (r2 <= hi ** 2)], T))
-        sensor = T[:3, 3] if sensor is None else sensor
-    return out, sensor
+        sensors.append(T[:3, 3])
+    return out, np.array(sensors)
 
 
 def perceive(clouds: Sequence[F64], cfg: PerceptionConfig, design: DesignProfile, chain: Chain,
@@ -43,12 +43,22 @@ def perceive(clouds: Sequence[F64], cfg: PerceptionConfig, design: DesignProfile
     """One result from one or more scans (see the module docstring). ``clock`` times the steps
     (merge included) into ``ScanResult.timings``; perception's errors pass through."""
     fr = cfg.frame
-    base, sensor = scans_to_base(clouds, chain, mount, poses, (fr.min_range_m, fr.max_range_m),
-                                 rpy_correction_deg)
+    base, sensors = scans_to_base(clouds, chain, mount, poses, (fr.min_range_m, fr.max_range_m),
+                                  rpy_correction_deg)
     t0 = clock() if clock else 0.0
-    points = merge_scans(base, cfg.merge)[0] if len(base) > 1 else base[0]
+    rays = None
+    if len(base) > 1:
+        points, corrections = merge_scans(base, cfg.merge)
+        if sensors is not None:
+            # each point's own sensor (moved with its scan's correction): the solid-object test
+            # follows each scan's rays
+            moved = np.array([T[:3, :3] @ s + T[:3, 3] for T, s in zip(corrections, sensors, strict=True)])
+            rays = moved, np.repeat(np.arange(len(base)), [len(b) for b in base])
+    else:
+        points = base[0]
     merge_s = (clock() - t0) if clock and len(base) > 1 else None
-    result = process_scan(points, cfg, design, sensor, clock=clock)
+    result = process_scan(points, cfg, design, None if sensors is None else sensors[0], clock=clock,
+                          rays=rays)
     if merge_s is not None:
         result.timings_s["merge"] = merge_s
     return result

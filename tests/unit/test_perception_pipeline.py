@@ -91,8 +91,8 @@ def test_axis_centreline_and_cleaning_against_ground_truth(cfg: Config, scene: s
 
 def test_stopped_share_tells_a_solid_object_from_dust() -> None:
     """Rays from the sensor in a cone: a plate stops every ray in its directions; dust stops 2 %
-    of them and the rest reach the wall behind it. A dust return is alone in its cell of about
-    nine rays, so its share is about 1/9, far below the plate's and the 0.3 threshold."""
+    of them and the rest reach the wall behind it. A dust return is about alone in its cell of
+    about nine rays, so its share is about 1/9, far below the plate's and the 0.3 threshold."""
     rng = np.random.default_rng(5)
     d = rng.normal(size=(200_000, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
@@ -101,9 +101,10 @@ def test_stopped_share_tells_a_solid_object_from_dust() -> None:
     comp[plate] = 0
     dust = ~plate & (rng.random(len(d)) < 0.02)
     comp[dust] = 1
-    share = stopped_share(d, comp, np.array([0, 1]), angular_spacing(d), 3.0)
-    assert share[0] > 0.9
-    assert share[1] < 0.2
+    share = stopped_share(d, comp, angular_spacing(d), 3.0)
+    assert np.mean(share[plate]) > 0.9
+    assert np.mean(share[dust] < 0.3) > 0.95
+    assert np.isnan(share[comp < 0]).all()
 
 
 def test_result_parametrises_the_surface_and_its_normals_face_inward(cfg: Config, straight
