@@ -21,6 +21,7 @@ from scipy.spatial import cKDTree
 from daemon.kinematics.chain import F64, REVOLUTE, Chain
 
 _CELL_M = 0.15  # cell of the distance grid that answers "no rock within the bound"
+_PARALLEL_QUERIES = 4000  # more candidate queries than this go on two threads
 _GRID_PAD_M = 1.5  # the grid reaches this far beyond the rock (bounds up to it less a diagonal)
 
 
@@ -86,7 +87,10 @@ class RockCloud:
         np.clip(c, 0, self._last, out=c)
         cand = np.flatnonzero(self._near_flat[c @ self._strides])
         if cand.size:
-            d[cand], idx[cand] = self.tree.query(x[cand], distance_upper_bound=self.bound)
+            # a large batch (a whole pass's postures) on both cores: planning runs while the boom
+            # stands still, beside a control loop that needs little
+            workers = 2 if cand.size > _PARALLEL_QUERIES else 1
+            d[cand], idx[cand] = self.tree.query(x[cand], distance_upper_bound=self.bound, workers=workers)
         return d, idx
 
 

@@ -70,6 +70,7 @@ class RedundantIK:
         # False keeps them on the numpy path (the kernel's tests compare the two)
         self.compiled = True
         self._jit: tuple[Any, tuple[Any, ...]] | None = None  # the kernel module and its constants
+        self._joint_link = np.ascontiguousarray(chain.joint_link, dtype=np.int64)
 
     def _task(self, q: F64, pt: F64, xt: F64, Rt: F64 | None) -> tuple[F64, F64, F64, F64]:
         """Task Jacobian in range units (N,m,n), error (N,m), position and angle errors.
@@ -219,6 +220,11 @@ class RedundantIK:
         rj, (links, par, jt, c, ci) = self._jit
         cfg, n = self.cfg, pt.shape[0]
         P, X = np.ascontiguousarray(pt), np.ascontiguousarray(xt)
+        jl = self._joint_link
+        if clearance is None or cfg.null_gain <= 0:
+            q, perr, aerr, iters, cond = rj.solve_batch(P, X, np.ascontiguousarray(seed, dtype=float), jl,
+                                                        links, par, jt, c, ci)
+            return self._result(q, pt, perr, aerr, iters, cond)
         q = np.ascontiguousarray(seed, dtype=float).copy()
         seed_c = q.copy()
         done = np.zeros(n, dtype=bool)
@@ -226,9 +232,8 @@ class RedundantIK:
         window = np.full(n, np.inf)
         best = np.full(n, -np.inf)
         since = np.zeros(n, dtype=np.int64)
-        jl = np.ascontiguousarray(self.chain.joint_link, dtype=np.int64)
         it = 0
-        if clearance is not None and cfg.null_gain > 0:
+        if clearance is not None:
             end = min(cfg.clearance_iterations, cfg.max_iterations)
             goal = np.array([clearance.margin, clearance.bound, cfg.weight_clearance, end, _CLEAR_PATIENCE],
                             dtype=float)

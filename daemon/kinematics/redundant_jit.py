@@ -352,3 +352,27 @@ def finish(P: F64, X: F64, q: F64, links: I64, par: F64, jt: F64, c: F64) -> tup
         lam = np.linalg.eigvalsh(A)
         cond[k] = math.sqrt(max(lam[0], 0.0) / max(lam[4], 1e-300))
     return perr, aerr, cond
+
+
+@numba.njit(cache=True)
+def solve_batch(P: F64, X: F64, seeds: F64, jl: I64, links: I64, par: F64, jt: F64, c: F64,
+                ci: I64) -> tuple[F64, F64, F64, I64, F64]:
+    """The whole solve without the clearance goal in one call (a call into the kernel costs
+    ~10 µs, the point-by-point path solver makes hundreds): seeds (N, n) clipped to the limits
+    here; returns q, position and angle errors, iterations and conditioning."""
+    N, n = seeds.shape
+    q = np.empty((N, n))
+    for k in range(N):
+        for j in range(n):
+            q[k, j] = min(max(seeds[k, j], jt[J_LO, j]), jt[J_HI, j])
+    seed = q.copy()
+    done = np.zeros(N, dtype=np.bool_)
+    iters = np.zeros(N, dtype=np.int64)
+    window = np.full(N, np.inf)
+    best = np.full(N, -np.inf)
+    since = np.zeros(N, dtype=np.int64)
+    none3 = np.zeros((N, 0, 3))
+    iterate(P, X, seed, q, done, iters, window, best, since, 0, ci[I_MAX_IT], none3, none3,
+            np.zeros(0), np.zeros(0, dtype=np.int64), np.zeros(0), jl, links, par, jt, c, ci)
+    perr, aerr, cond = finish(P, X, q, links, par, jt, c)
+    return q, perr, aerr, iters, cond
