@@ -22,7 +22,7 @@ from daemon.kinematics.chain import F64, REVOLUTE, Chain
 
 _CELL_M = 0.15  # cell of the distance grid that answers "no rock within the bound"
 _PARALLEL_QUERIES = 4000  # more candidate queries than this go on two threads
-_GRID_PAD_M = 1.5  # the grid reaches this far beyond the rock (bounds up to it less a diagonal)
+_GRID_PAD_M = 1.5  # the grid reaches at least this far beyond the rock
 
 
 class RockCloud:
@@ -39,12 +39,18 @@ class RockCloud:
     lower bounds for a subset too), instead of computing one."""
 
     def __init__(self, points: ArrayLike, normals: ArrayLike, voxel_m: float, bound_m: float,
-                 grid: tuple[F64, F64] | None = None):
+                 grid: tuple[F64, F64] | None = None, solid: ArrayLike | None = None):
+        """``solid`` (M,): points of objects (the duct, a person) rather than of the rock surface:
+        a link is never "behind" them, only near (their clearance is the plain distance)."""
         pts = np.asarray(points, dtype=float)
         nrm = np.asarray(normals, dtype=float)
         if pts.ndim != 2 or pts.shape[1:] != (3,) or nrm.shape != pts.shape or len(pts) == 0:
             raise ValueError("the rock needs points and normals of the same shape (M, 3), "
                              f"got {pts.shape} and {nrm.shape}")
+        if not (np.isfinite(pts).all() and np.isfinite(nrm).all()):
+            raise ValueError("the rock's points and normals must be finite")
+        if (np.linalg.norm(nrm, axis=1) < 1e-12).any():
+            raise ValueError("a rock normal is the zero vector")
         cell = np.floor(pts / voxel_m).astype(np.int64)
         cell -= cell.min(axis=0)
         span = cell.max(axis=0) + 1
@@ -52,20 +58,24 @@ class RockCloud:
         _, first = np.unique((cell[:, 0] * span[1] + cell[:, 1]) * span[2] + cell[:, 2], return_index=True)
         self.points = pts[first]
         self.normals = nrm[first] / np.linalg.norm(nrm[first], axis=1, keepdims=True)
+        flags = np.zeros(len(pts), dtype=bool) if solid is None else np.asarray(solid, dtype=bool)
+        if flags.shape != (len(pts),):
+            raise ValueError(f"solid flags must be ({len(pts)},), got {flags.shape}")
+        self.solid = flags[first]
         # the sliding-midpoint rule builds in half the time of a median split, queries as fast
         self.tree = cKDTree(self.points, balanced_tree=False)
         self.bound = float(bound_m)
         reach = self.bound + np.sqrt(3.0) * _CELL_M
         if grid is None:
-            pad = int(np.ceil(_GRID_PAD_M / _CELL_M)) + 1
+            # padding beyond the reach keeps the grid's border cells never near; a point outside
+            # the grid is clipped into it, which only brings it nearer every rock point, so the
+            # screen stays exact for any bound
+            pad = int(np.ceil(max(_GRID_PAD_M, reach) / _CELL_M)) + 1
             origin = self.points.min(axis=0) - pad * _CELL_M
             cells = np.floor((self.points - origin) / _CELL_M).astype(np.int64)
             empty = np.ones(cells.max(axis=0) + pad + 1, dtype=bool)
             empty[cells[:, 0], cells[:, 1], cells[:, 2]] = False
             grid = origin, distance_transform_edt(empty, sampling=_CELL_M).astype(np.float32)
-        if reach > _GRID_PAD_M:
-            raise ValueError(f"a search bound of {self.bound:.2f} m is beyond the distance grid's "
-                             f"padding ({_GRID_PAD_M - np.sqrt(3.0) * _CELL_M:.2f} m)")
         self.grid = grid
         self.origin = grid[0]
         self.near = grid[1] < reach
@@ -75,7 +85,18 @@ class RockCloud:
 
     def subset(self, voxel_m: float, bound_m: float) -> RockCloud:
         """The same rock thinned to ``voxel_m`` with another search bound, sharing the distance grid."""
-        return RockCloud(self.points, self.normals, voxel_m, bound_m, self.grid)
+        return RockCloud(self.points, self.normals, voxel_m, bound_m, self.grid, self.solid)
+
+    def offsets(self, x: F64, idx: NDArray[np.int64]) -> tuple[F64, F64]:
+        """For points x (K, 3) and their nearest rock points idx (K,, all within the bound): the
+        signed clearance (K,), the offset along the nearest point's inward normal (an object's
+        point: the plain distance), and the direction it is measured along (K, 3)."""
+        d = x - self.points[idx]
+        nrm = self.normals[idx].copy()
+        obj = self.solid[idx]
+        if obj.any():
+            nrm[obj] = d[obj] / np.maximum(np.linalg.norm(d[obj], axis=1, keepdims=True), 1e-12)
+        return np.einsum("ij,ij->i", d, nrm), nrm
 
     def nearest(self, x: F64) -> tuple[F64, NDArray[np.int64]]:
         """Distance (K,) to the nearest rock point of points x (K, 3), inf beyond the bound, and
@@ -149,7 +170,7 @@ class Clearance:
         foot = np.zeros_like(flat)
         nrm = np.zeros_like(flat)
         foot[near] = self.rock.points[idx[near]]
-        nrm[near] = self.rock.normals[idx[near]]
+        nrm[near] = self.rock.offsets(flat[near], idx[near])[1]
         return foot.reshape(S, N, 3), nrm.reshape(S, N, 3)
 
     def _signed(self, pts: F64) -> tuple[F64, F64]:

@@ -30,7 +30,7 @@ from daemon.kinematics.geometry import angle_between, unit, wrap_angle
 from daemon.kinematics.settings import RedundantConfig
 
 _STALL_WINDOW = 25
-_PLANE_REFRESH = 4  # compiled clearance goal: iterations between look-ups of the rock
+_PLANE_REFRESH = 2  # compiled clearance goal: iterations between look-ups of the rock
 _CLEAR_PATIENCE = 15  # clearance-goal iterations without a millimetre's gain before it gives up
 
 
@@ -131,6 +131,11 @@ class RedundantIK:
         if use_limits:
             seed = ch.clip(seed)
         n = pt.shape[0]
+        if pt.shape[1:] != (3,) or xt.shape != pt.shape or seed.shape != (n, ch.n):
+            raise ValueError(f"targets (N, 3), axes (N, 3) and seeds (N, {ch.n}) must agree, got "
+                             f"{pt.shape}, {xt.shape} and {seed.shape}")
+        if not (np.isfinite(pt).all() and np.isfinite(xt).all() and np.isfinite(seed).all()):
+            raise ValueError("targets, axes and seeds must be finite")
         if Rt is None and use_limits and self.compiled:
             return self._solve_compiled(pt, xt, seed, clearance)
         q = seed.copy()
@@ -211,7 +216,9 @@ class RedundantIK:
         numpy loop of :meth:`solve`. With ``clearance`` the kernel runs ``_PLANE_REFRESH``
         iterations at a time; before each run the rock's nearest points to every link sample are
         looked up, and within a run each sample's rock is the tangent plane at its nearest point
-        (a run moves a link a few centimetres)."""
+        (a step may move a link's far end by decimetres, so the runs are short: with four
+        iterations a run, 1 posture in 57 of the crown test ended 9 cm behind the rock, with two
+        none, as with a look-up every iteration)."""
         if self._jit is None:
             # imported on first use: numba takes ~0.5 s to import, which start-up should not pay
             from daemon.kinematics import redundant_jit

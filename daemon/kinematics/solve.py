@@ -93,11 +93,15 @@ class IKSolver:
                 self._seeders.append(FixedJointIK(chain, dict(zip(names, vals, strict=True))))
 
     def warm(self) -> None:
-        """Load the compiled IK kernel now (its first use in a process loads it from numba's
-        cache, ~0.5 s, or compiles it, seconds, after an install), so that a plan does not."""
+        """Load the compiled IK kernels now (their first use in a process loads them from numba's
+        cache, ~0.5 s, or compiles them, seconds, after an install), so that a plan does not:
+        the redundant solver's (with and without a clearance goal is the same kernel) and the
+        closed form's for one pose and for a few."""
         ch = self.chain
-        tip, axis = ch.nozzle(ch.mid)
-        self.polish.solve(tip[None], axis[None], ch.mid[None])
+        T = ch.fk(ch.mid)
+        self.polish.solve(T[None, :3, 3], T[None, :3, 0], ch.mid[None])
+        self.fixed.solve(T)
+        self.fixed.solve(np.stack([T, T]))
 
     # ------------------------------------------------------------------ single targets
     def solve_pose(self, T: ArrayLike, mode: Mode = "fixed", seed: ArrayLike | None = None,

@@ -128,16 +128,17 @@ class TargetSurface:
             object.__setattr__(out, name, None if value is None else value[mask])
         return out
 
-    def clearance_cloud(self) -> tuple[F64, F64]:
-        """What the boom keeps clear of: the surface with its inward normals, and the obstacles
-        with normals towards the centreline (a link between an obstacle and the rock counts as
-        behind it and is pushed back towards the middle of the tunnel)."""
+    def clearance_cloud(self) -> tuple[F64, F64, Mask]:
+        """What the boom keeps clear of: the surface with its inward normals, then the obstacles
+        (normals towards the centreline, unused: nothing is behind an object, see RockCloud), and
+        which points are obstacles."""
         points, normals = self.points, self.inward_normals()
         if self.obstacles is None or len(self.obstacles) == 0:
-            return points, normals
+            return points, normals, np.zeros(len(points), dtype=bool)
         obs = self.obstacles
         towards = unit(self.frame.point(self.frame.coords(obs)[0]) - obs)
-        return np.vstack([points, obs]), np.vstack([normals, towards])
+        solid = np.concatenate([np.zeros(len(points), dtype=bool), np.ones(len(obs), dtype=bool)])
+        return np.vstack([points, obs]), np.vstack([normals, towards]), solid
 
     def rock(self) -> TargetSurface:
         """The surface without its steel: what is sprayed at its own normal and stand-off."""

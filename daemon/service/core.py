@@ -154,9 +154,14 @@ class Service:
         # the planner's compiled IK kernel is loaded before the control loop runs: loading (or,
         # after an install, compiling) it holds the interpreter for up to seconds
         t0 = time.monotonic()
-        await asyncio.to_thread(IKSolver(self.chain, self.cfg.machine.ik).warm)
-        self.events.add("info", "state", f"planner's compiled IK kernel ready in {time.monotonic() - t0:.1f} s "
-                        "(compiled on the first start after an install, then loaded from its cache)")
+        try:
+            await asyncio.to_thread(IKSolver(self.chain, self.cfg.machine.ik).warm)
+            self.events.add("info", "state", f"planner's compiled IK kernels ready in "
+                            f"{time.monotonic() - t0:.1f} s (compiled on the first start after an "
+                            "install, then loaded from their cache)")
+        except Exception as exc:  # the planner loads them on first use instead
+            self.events.add("warning", "state", f"planner's compiled IK kernels not loaded at start-up "
+                            f"({type(exc).__name__}: {exc}); the first plan will load them")
         with self.lock:
             self.hw.configure()
             self.hw.activate()

@@ -279,7 +279,13 @@ def test_property_compiled_single_pose_matches_the_batch(chain: Chain, frac: lis
     T = chain.fk(q)
     T[1, 3] += shift
     ik = FixedJointIK(chain, {"swing": swing, "tele2": tele2})
-    assert_single_matches_batch(ik, ik.solve(T, verify=verify), ik.solve(np.stack([T, T]), verify=verify), 0)
+    numpy_batch = ik._solve(np.stack([T, T]), verify)  # the vectorised path (large batches)
+    assert_single_matches_batch(ik, ik.solve(T, verify=verify), numpy_batch, 0)
+    # a few poses (up to COMPILED_MAX) go through the compiled kernel too: row by row the same
+    few = ik.solve(np.stack([T, T]), verify=verify)
+    for i in range(2):
+        row = FixedSolutions(*(getattr(few, f)[i:i + 1] for f in FixedSolutions.__dataclass_fields__))
+        assert_single_matches_batch(ik, row, numpy_batch, i)
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])

@@ -107,6 +107,23 @@ def test_stopped_share_tells_a_solid_object_from_dust() -> None:
     assert np.isnan(share[comp < 0]).all()
 
 
+def test_stopped_share_counts_each_scan_of_a_merged_cloud_on_its_own_rays() -> None:
+    """The same directions in two scans: a component seen only in the second scan shares its
+    cells with the first scan's returns unless cells are per scan."""
+    rng = np.random.default_rng(6)
+    d = rng.normal(size=(20_000, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    dirs = np.vstack([d, d])
+    scan = np.repeat([0, 1], len(d))
+    comp = np.concatenate([np.full(len(d), -1), np.zeros(len(d), dtype=np.int64)])
+    spacing = angular_spacing(d)
+    per_scan = stopped_share(dirs, comp, spacing, 3.0, scan)
+    mixed = stopped_share(dirs, comp, spacing, 3.0)
+    # (below 1 where a cell holds fewer than half its expected rays: random directions)
+    assert np.nanmean(per_scan) > 0.8
+    assert 0.3 < np.nanmean(mixed) < 0.6
+
+
 def test_result_parametrises_the_surface_and_its_normals_face_inward(cfg: Config, straight
                                                                       ) -> None:  # type: ignore[no-untyped-def]
     _world, points, _labels, sensor = straight

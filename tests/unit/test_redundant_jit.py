@@ -71,12 +71,33 @@ def test_kernel_reports_an_unreachable_target_like_the_numpy_solver(solver: IKSo
     assert a.reason[0] is not None and a.reason[0] == b.reason[0]
 
 
-def test_kernel_keeps_joints_within_their_limits(solver: IKSolver, chain: Chain) -> None:
-    """Seeds pressed against the limits: every result stays inside them."""
+def test_kernel_from_seeds_at_the_limits_matches_the_numpy_solver(solver: IKSolver, chain: Chain) -> None:
+    """Seeds pressed against the limits (the joints held there drop out of the step): the same
+    convergence, iterations and joints as the numpy solver, inside the limits."""
     P, X, _ = _targets(chain, 100, 11, 0.0)
     S = np.where(np.arange(chain.n) % 2 == 0, chain.lower, chain.upper)[None].repeat(100, axis=0)
-    res = solver.polish.solve(P, X, S)
-    assert np.all(res.q >= chain.lower - 1e-12) and np.all(res.q <= chain.upper + 1e-12)
+    a, b = _both(solver.polish, P, X, S)
+    np.testing.assert_array_equal(a.converged, b.converged)
+    np.testing.assert_array_equal(a.iterations, b.iterations)
+    # from that far the least-motion steps take joints in and out of the free set, and round-off
+    # decides a few of those turns: the two meet the same targets, most at the same joints, a few
+    # a little apart along the null space (two telescopes trading 3 mm)
+    close = np.all(np.abs(a.q - b.q) < 1e-6, axis=1)
+    assert close[a.converged].mean() > 0.8
+    tip, _ = chain.nozzle(a.q[a.converged])
+    assert np.max(np.linalg.norm(tip - P[a.converged], axis=1)) < 1e-6
+    assert np.all(a.q >= chain.lower) and np.all(a.q <= chain.upper)
+
+
+def test_bad_shapes_and_non_finite_input_are_refused(solver: IKSolver, chain: Chain) -> None:
+    P, X, S = _targets(chain, 3, 2, 0.0)
+    with pytest.raises(ValueError, match="must agree"):
+        solver.polish.solve(P, X[:1], S)
+    with pytest.raises(ValueError, match="must agree"):
+        solver.polish.solve(P, X, S[:1])
+    P[1, 0] = np.nan
+    with pytest.raises(ValueError, match="finite"):
+        solver.polish.solve(P, X, S)
 
 
 def test_rock_queries_are_those_of_a_plain_bounded_kd_tree() -> None:
@@ -91,17 +112,19 @@ def test_rock_queries_are_those_of_a_plain_bounded_kd_tree() -> None:
     queries = np.concatenate([rng.uniform([-3, -7, -4], [11, 7, 10], (5000, 3)),
                               shell[:2000] + rng.normal(0.0, 0.3, (2000, 3)),
                               [[100.0, 0.0, 0.0], [-50.0, 40.0, 3.0]]])
-    for cloud in (rock, rock.subset(0.2, 0.8)):
+    for cloud in (rock, rock.subset(0.2, 0.8), rock.subset(0.1, 5.0), RockCloud(shell, normals, 0.05, 3.0)):
         d, idx = cloud.nearest(queries)
         ref_d, _ = cKDTree(cloud.points).query(queries, distance_upper_bound=cloud.bound)
         np.testing.assert_array_equal(np.isfinite(d), np.isfinite(ref_d))
         near = np.isfinite(ref_d)
-        assert near.sum() > 1000 and (~near).sum() > 1000
+        assert near.sum() > 1000 and (~near).sum() > 50
         np.testing.assert_allclose(d[near], ref_d[near])
         np.testing.assert_allclose(np.linalg.norm(cloud.points[idx[near]] - queries[near], axis=1), ref_d[near])
         np.testing.assert_array_equal(idx[~near], len(cloud.points))
-    with pytest.raises(ValueError, match="distance grid"):
-        rock.subset(0.1, 5.0)
+    with pytest.raises(ValueError, match="zero vector"):
+        RockCloud(shell, np.zeros_like(shell), 0.05, 0.5)
+    with pytest.raises(ValueError, match="finite"):
+        RockCloud(np.vstack([shell, [[np.nan, 0, 0]]]), np.vstack([normals, [[1, 0, 0]]]), 0.05, 0.5)
 
 
 @pytest.mark.parametrize("window", [3, 7, 9, 31])
@@ -163,14 +186,40 @@ def test_kernel_with_the_clearance_goal_matches_the_numpy_solver(solver: IKSolve
 
 def test_compiled_clearance_goal_with_planes_keeps_the_task_and_clears_the_links(
         solver: IKSolver, chain: Chain) -> None:
-    """The shipped setting (the rock looked up every few iterations): targets met, links lower."""
+    """The shipped setting (the rock looked up every few iterations): targets met, and every
+    converged posture clear of the crown by the checked 0.1 m, as with a look-up every iteration
+    (every one of the seeds has a link through it)."""
     from daemon.kinematics.clearance import Clearance
 
     P, X, S, crown, down = _crown_case(chain)
     clear = Clearance(chain, RockCloud(crown, down, 0.05, 0.5), 0.125)
+    assert (clear.gap(S) < 0).all()
     res = solver.redundant.solve(P, X, S, clearance=clear)
     ok = res.converged
     assert ok.mean() > 0.5
-    tip, axis = chain.nozzle(res.q[ok])
+    tip, _ = chain.nozzle(res.q[ok])
     assert np.max(np.linalg.norm(tip - P[ok], axis=1)) < 1e-6
-    assert np.median(clear.gap(res.q[ok]) - clear.gap(S)[ok]) > 0.05
+    assert (clear.gap(res.q[ok]) >= 0.1).all()
+
+
+def test_nothing_is_behind_an_object_point() -> None:
+    """A rock point measures a sample's clearance along its inward normal (beyond it: behind the
+    rock, negative); an object's point (the duct, a person) by plain distance, whichever side."""
+    pts = np.array([[0.0, 0.0, 0.0], [5.0, 0.0, 0.0]])
+    down = np.tile([0.0, 0.0, -1.0], (2, 1))
+    x = np.array([[0.0, 0.0, 0.2], [5.0, 0.0, 0.2]])
+    rock = RockCloud(pts, down, 0.05, 0.5)
+    objects = RockCloud(pts, down, 0.05, 0.5, solid=np.array([False, True]))
+    s_rock, _ = rock.offsets(x, np.array([0, 1]))
+    s_obj, n_obj = objects.offsets(x, np.array([0, 1]))
+    np.testing.assert_allclose(s_rock, [-0.2, -0.2])
+    np.testing.assert_allclose(s_obj, [-0.2, 0.2])
+    np.testing.assert_allclose(n_obj[1], [0.0, 0.0, 1.0])
+
+
+def test_warm_loads_the_compiled_kernels_a_plan_uses(cfg: Config, chain: Chain) -> None:
+    """What the daemon calls at start-up: the redundant solver's and the closed form's kernels."""
+    s = IKSolver(chain, cfg.machine.ik)
+    assert s.polish._jit is None and s.fixed._jit is None
+    s.warm()
+    assert s.polish._jit is not None and s.fixed._jit is not None
