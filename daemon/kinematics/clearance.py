@@ -156,11 +156,13 @@ class Clearance:
         pts, _ = self._points(arr)
         return np.min(self._signed(pts)[0], axis=0)
 
-    def planes(self, q: ArrayLike) -> tuple[F64, F64]:
-        """Each link sample's nearest rock point (S, N, 3) and its inward normal (S, N, 3) for
-        postures q, the normal zero where no rock point is within the bound (the sample is clear)."""
+    def planes(self, q: ArrayLike) -> tuple[F64, F64, F64]:
+        """For postures q: each link sample (S, N, 3), its nearest rock point (S, N, 3) and the
+        direction its clearance is measured along (S, N, 3), zero where no rock point is within
+        the bound (the sample is clear)."""
         arr, _ = self.chain.as_batch(q)
-        return self._planes(self._points(arr)[0])
+        pts = self._points(arr)[0]
+        return (pts, *self._planes(pts))
 
     def _planes(self, pts: F64) -> tuple[F64, F64]:
         S, N, _ = pts.shape

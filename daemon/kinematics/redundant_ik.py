@@ -30,7 +30,7 @@ from daemon.kinematics.geometry import angle_between, unit, wrap_angle
 from daemon.kinematics.settings import RedundantConfig
 
 _STALL_WINDOW = 25
-_PLANE_REFRESH = 2  # compiled clearance goal: iterations between look-ups of the rock
+_PLANE_MOVE = 2.0  # compiled clearance goal: a sample this far (× margin) from its look-up looks again
 _CLEAR_PATIENCE = 15  # clearance-goal iterations without a millimetre's gain before it gives up
 
 
@@ -213,12 +213,11 @@ class RedundantIK:
 
     def _solve_compiled(self, pt: F64, xt: F64, seed: F64, clearance: Clearance | None) -> RedundantResult:
         """5-D targets through the compiled kernel (redundant_jit.py): the same iterations as the
-        numpy loop of :meth:`solve`. With ``clearance`` the kernel runs ``_PLANE_REFRESH``
-        iterations at a time; before each run the rock's nearest points to every link sample are
-        looked up, and within a run each sample's rock is the tangent plane at its nearest point
-        (a step may move a link's far end by decimetres, so the runs are short: with four
-        iterations a run, 1 posture in 57 of the crown test ended 9 cm behind the rock, with two
-        none, as with a look-up every iteration)."""
+        numpy loop of :meth:`solve`. With ``clearance`` the rock's nearest points to every link
+        sample are looked up, and the kernel runs on with each sample's rock taken as the tangent
+        plane at its nearest point, until a sample has moved more than ``_PLANE_MOVE`` × the margin
+        from where it was looked up (a step can move a link's far end by decimetres); then the
+        rock is looked up again for the targets that stopped."""
         if self._jit is None:
             # imported on first use: numba takes ~0.5 s to import, which start-up should not pay
             from daemon.kinematics import redundant_jit
@@ -239,26 +238,25 @@ class RedundantIK:
         window = np.full(n, np.inf)
         best = np.full(n, -np.inf)
         since = np.zeros(n, dtype=np.int64)
-        it = 0
-        if clearance is not None:
-            end = min(cfg.clearance_iterations, cfg.max_iterations)
-            goal = np.array([clearance.margin, clearance.bound, cfg.weight_clearance, end, _CLEAR_PATIENCE],
-                            dtype=float)
-            S = len(clearance.seg)
-            seg = np.ascontiguousarray(clearance.seg, dtype=np.int64)
-            frac = np.ascontiguousarray(clearance.frac, dtype=float)
-            while it < end and not done.all():
-                act = np.flatnonzero(~done)
-                foot, nrm = np.zeros((n, S, 3)), np.zeros((n, S, 3))
-                f_a, n_a = clearance.planes(q[act])
-                foot[act], nrm[act] = f_a.transpose(1, 0, 2), n_a.transpose(1, 0, 2)
-                stop = min(it + _PLANE_REFRESH, end)
-                rj.iterate(P, X, seed_c, q, done, iters, window, best, since, it, stop, foot, nrm, goal,
-                           seg, frac, jl, links, par, jt, c, ci)
-                it = stop
+        end = min(cfg.clearance_iterations, cfg.max_iterations)
+        goal = np.array([clearance.margin, clearance.bound, cfg.weight_clearance, end, _CLEAR_PATIENCE,
+                         _PLANE_MOVE * clearance.margin], dtype=float)
+        S = len(clearance.seg)
+        seg = np.ascontiguousarray(clearance.seg, dtype=np.int64)
+        frac = np.ascontiguousarray(clearance.frac, dtype=float)
+        for _ in range(end):  # each round advances every active target by at least one iteration
+            act = np.flatnonzero(~done & (iters < end))
+            if act.size == 0:
+                break
+            ref, foot, nrm = (np.zeros((n, S, 3)) for _ in range(3))
+            r_a, f_a, n_a = clearance.planes(q[act])
+            ref[act], foot[act], nrm[act] = (a.transpose(1, 0, 2) for a in (r_a, f_a, n_a))
+            rj.iterate(P, X, seed_c, q, done, iters, window, best, since, end, foot, nrm, ref, goal,
+                       seg, frac, jl, links, par, jt, c, ci)
         none3 = np.zeros((n, 0, 3))
-        rj.iterate(P, X, seed_c, q, done, iters, window, best, since, it, cfg.max_iterations, none3,
-                   none3, np.zeros(0), np.zeros(0, dtype=np.int64), np.zeros(0), jl, links, par, jt, c, ci)
+        rj.iterate(P, X, seed_c, q, done, iters, window, best, since, cfg.max_iterations, none3,
+                   none3, none3, np.zeros(0), np.zeros(0, dtype=np.int64), np.zeros(0), jl, links, par,
+                   jt, c, ci)
         perr, aerr, cond = rj.finish(P, X, q, links, par, jt, c)
         return self._result(q, pt, perr, aerr, iters, cond)
 

@@ -182,20 +182,23 @@ def _cholesky_solve(A: F64, b: F64, L: F64, y: F64) -> None:
 
 @numba.njit(cache=True)
 def _clear_gradient(Z: F64, Og: F64, Ol: F64, jl: I64, jt: F64, seg: I64, frac: F64, foot: F64,
-                    nrm: F64, margin: float, bound: float, g: F64) -> float:
+                    nrm: F64, ref: F64, margin: float, bound: float, g: F64) -> tuple[float, float]:
     """The clearance goal's gradient in joint units into g (n,), as Clearance.gradient for one
     posture, each link sample's rock taken as the tangent plane at its nearest rock point found
-    earlier (foot, nrm (S, 3); a zero normal: no rock within the bound, the sample is clear).
-    Returns the smallest clearance of any sample."""
+    earlier (foot, nrm (S, 3); a zero normal: no rock within the bound, the sample is clear) for
+    the sample then at ref (S, 3). Returns the smallest clearance of any sample and the farthest
+    any sample has moved from its ref."""
     n = g.shape[0]
     for j in range(n):
         g[j] = 0.0
     gap = np.inf
+    moved = 0.0
     for s_ in range(seg.shape[0]):
         k, f = seg[s_], frac[s_]
         x0 = Ol[k, 0] + f * (Ol[k + 1, 0] - Ol[k, 0])
         x1 = Ol[k, 1] + f * (Ol[k + 1, 1] - Ol[k, 1])
         x2 = Ol[k, 2] + f * (Ol[k + 1, 2] - Ol[k, 2])
+        moved = max(moved, (x0 - ref[s_, 0]) ** 2 + (x1 - ref[s_, 1]) ** 2 + (x2 - ref[s_, 2]) ** 2)
         n0, n1, n2 = nrm[s_, 0], nrm[s_, 1], nrm[s_, 2]
         if n0 == 0.0 and n1 == 0.0 and n2 == 0.0:
             val = bound
@@ -221,19 +224,22 @@ def _clear_gradient(Z: F64, Og: F64, Ol: F64, jl: I64, jt: F64, seg: I64, frac: 
             else:
                 v0, v1, v2 = z0, z1, z2
             g[j] += coef * w * (n0 * v0 + n1 * v1 + n2 * v2)
-    return gap
+    return gap, math.sqrt(moved)
 
 
 @numba.njit(cache=True)
 def iterate(P: F64, X: F64, seed: F64, q: F64, done: B1, iters: I64, window_err: F64,
-            best_gap: F64, since_best: I64, it0: int, it1: int, foot: F64, nrm: F64,
+            best_gap: F64, since_best: I64, it1: int, foot: F64, nrm: F64, ref: F64,
             clear: F64, seg: I64, frac: F64, jl: I64, links: I64, par: F64, jt: F64, c: F64,
             ci: I64) -> None:
-    """Iterations it0 … it1 − 1 of RedundantIK.solve for every target not done, in place on the
-    state (q (N, n), done, iters, window_err, the clearance goal's best_gap and since_best (N,));
-    seed (N, n) clipped. With ``clear`` = (margin, bound, weight, last iteration, patience) and
-    each target's samples' planes foot, nrm (N, S, 3), the clearance goal takes part as in the
-    numpy solver; an empty ``clear`` leaves it out."""
+    """RedundantIK.solve's iterations for every target not done, each from its own ``iters``
+    up to it1 − 1, in place on the state (q (N, n), done, iters, window_err, the clearance goal's
+    best_gap and since_best (N,)); seed (N, n) clipped. With ``clear`` = (margin, bound, weight,
+    last iteration, patience, move) and each target's samples' planes foot, nrm (N, S, 3) found
+    for the samples at ref (N, S, 3), the clearance goal takes part as in the numpy solver, and a
+    target stops early (after at least one iteration) once a sample has moved more than
+    ``move`` from where its plane was found, for the caller to look the rock up again; an empty
+    ``clear`` leaves the goal out."""
     N, n = q.shape
     Ju, Jf = np.empty((5, n)), np.empty((5, n))
     e, y, b = np.empty(5), np.empty(5), np.empty(5)
@@ -247,7 +253,8 @@ def iterate(P: F64, X: F64, seed: F64, q: F64, done: B1, iters: I64, window_err:
     use_clear = clear.shape[0] > 0
     for k in range(N):
         qk, sk = q[k], seed[k]
-        for it in range(it0, it1):
+        start = iters[k]
+        for it in range(start, it1):
             if done[k]:
                 break
             perr, aerr = _task(qk, P[k], X[k], links, par, jt, rot, Ju, e, Z, Og, R, t, Ol)
@@ -258,8 +265,10 @@ def iterate(P: F64, X: F64, seed: F64, q: F64, done: B1, iters: I64, window_err:
             else:
                 grad[:] = 0.0
             if use_clear and c[C_GAIN] > 0 and it < clear[3] and since_best[k] < clear[4]:
-                gap = _clear_gradient(Z, Og, Ol, jl, jt, seg, frac, foot[k], nrm[k], clear[0],
-                                      clear[1], gc)
+                gap, moved = _clear_gradient(Z, Og, Ol, jl, jt, seg, frac, foot[k], nrm[k], ref[k],
+                                             clear[0], clear[1], gc)
+                if moved > clear[5] and it > start:
+                    break  # the planes are stale here: the caller looks the rock up again
                 since_best[k] = 0 if gap > best_gap[k] + 1e-3 else since_best[k] + 1
                 best_gap[k] = max(best_gap[k], gap)
                 shaping = shaping or gap < clear[0]
@@ -372,7 +381,7 @@ def solve_batch(P: F64, X: F64, seeds: F64, jl: I64, links: I64, par: F64, jt: F
     best = np.full(N, -np.inf)
     since = np.zeros(N, dtype=np.int64)
     none3 = np.zeros((N, 0, 3))
-    iterate(P, X, seed, q, done, iters, window, best, since, 0, ci[I_MAX_IT], none3, none3,
+    iterate(P, X, seed, q, done, iters, window, best, since, ci[I_MAX_IT], none3, none3, none3,
             np.zeros(0), np.zeros(0, dtype=np.int64), np.zeros(0), jl, links, par, jt, c, ci)
     perr, aerr, cond = finish(P, X, q, links, par, jt, c)
     return q, perr, aerr, iters, cond

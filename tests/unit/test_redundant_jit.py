@@ -166,7 +166,7 @@ def test_kernel_with_the_clearance_goal_matches_the_numpy_solver(solver: IKSolve
     P, X, S, crown, down = _crown_case(chain)
     assert len(P) >= 20
     clear = Clearance(chain, RockCloud(crown, down, 0.05, 0.5), 0.125)
-    monkeypatch.setattr(redundant_ik, "_PLANE_REFRESH", 1)
+    monkeypatch.setattr(redundant_ik, "_PLANE_MOVE", 0.0)
     ik = solver.redundant
     ik.compiled = True
     a = ik.solve(P, X, S, clearance=clear)
