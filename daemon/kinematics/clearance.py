@@ -39,9 +39,7 @@ class RockCloud:
     lower bounds for a subset too), instead of computing one."""
 
     def __init__(self, points: ArrayLike, normals: ArrayLike, voxel_m: float, bound_m: float,
-                 grid: tuple[F64, F64] | None = None, solid: ArrayLike | None = None):
-        """``solid`` (M,): points of objects (the duct, a person) rather than of the rock surface:
-        a link is never "behind" them, only near (their clearance is the plain distance)."""
+                 grid: tuple[F64, F64] | None = None):
         pts = np.asarray(points, dtype=float)
         nrm = np.asarray(normals, dtype=float)
         if pts.ndim != 2 or pts.shape[1:] != (3,) or nrm.shape != pts.shape or len(pts) == 0:
@@ -58,10 +56,6 @@ class RockCloud:
         _, first = np.unique((cell[:, 0] * span[1] + cell[:, 1]) * span[2] + cell[:, 2], return_index=True)
         self.points = pts[first]
         self.normals = nrm[first] / np.linalg.norm(nrm[first], axis=1, keepdims=True)
-        flags = np.zeros(len(pts), dtype=bool) if solid is None else np.asarray(solid, dtype=bool)
-        if flags.shape != (len(pts),):
-            raise ValueError(f"solid flags must be ({len(pts)},), got {flags.shape}")
-        self.solid = flags[first]
         # the sliding-midpoint rule builds in half the time of a median split, queries as fast
         self.tree = cKDTree(self.points, balanced_tree=False)
         self.bound = float(bound_m)
@@ -85,18 +79,12 @@ class RockCloud:
 
     def subset(self, voxel_m: float, bound_m: float) -> RockCloud:
         """The same rock thinned to ``voxel_m`` with another search bound, sharing the distance grid."""
-        return RockCloud(self.points, self.normals, voxel_m, bound_m, self.grid, self.solid)
+        return RockCloud(self.points, self.normals, voxel_m, bound_m, self.grid)
 
-    def offsets(self, x: F64, idx: NDArray[np.int64]) -> tuple[F64, F64]:
+    def offsets(self, x: F64, idx: NDArray[np.int64]) -> F64:
         """For points x (K, 3) and their nearest rock points idx (K,, all within the bound): the
-        signed clearance (K,), the offset along the nearest point's inward normal (an object's
-        point: the plain distance), and the direction it is measured along (K, 3)."""
-        d = x - self.points[idx]
-        nrm = self.normals[idx].copy()
-        obj = self.solid[idx]
-        if obj.any():
-            nrm[obj] = d[obj] / np.maximum(np.linalg.norm(d[obj], axis=1, keepdims=True), 1e-12)
-        return np.einsum("ij,ij->i", d, nrm), nrm
+        offset along the nearest point's inward normal (K,; negative: behind it)."""
+        return np.einsum("ij,ij->i", x - self.points[idx], self.normals[idx])
 
     def nearest(self, x: F64) -> tuple[F64, NDArray[np.int64]]:
         """Distance (K,) to the nearest rock point of points x (K, 3), inf beyond the bound, and
@@ -157,9 +145,9 @@ class Clearance:
         return np.min(self._signed(pts)[0], axis=0)
 
     def planes(self, q: ArrayLike) -> tuple[F64, F64, F64]:
-        """For postures q: each link sample (S, N, 3), its nearest rock point (S, N, 3) and the
-        direction its clearance is measured along (S, N, 3), zero where no rock point is within
-        the bound (the sample is clear)."""
+        """For postures q: each link sample (S, N, 3), its nearest rock point (S, N, 3) and that
+        point's inward normal (S, N, 3), zero where no rock point is within the bound (the sample
+        is clear)."""
         arr, _ = self.chain.as_batch(q)
         pts = self._points(arr)[0]
         return (pts, *self._planes(pts))
@@ -172,7 +160,7 @@ class Clearance:
         foot = np.zeros_like(flat)
         nrm = np.zeros_like(flat)
         foot[near] = self.rock.points[idx[near]]
-        nrm[near] = self.rock.offsets(flat[near], idx[near])[1]
+        nrm[near] = self.rock.normals[idx[near]]
         return foot.reshape(S, N, 3), nrm.reshape(S, N, 3)
 
     def _signed(self, pts: F64) -> tuple[F64, F64]:

@@ -313,11 +313,7 @@ def plan_spray(surface: TargetSurface, solver: IKSolver, cfg: SprayConfig,
     with ThreadPoolExecutor(max_workers=1) as pool:
         # the obstacles (thinning, distance grid, tree: mostly outside the interpreter) are built
         # on a worker thread while the geometry is planned
-        def build() -> Obstacles:
-            cloud, normals, solid = surface.clearance_cloud()
-            return Obstacles(cloud, normals, cfg.trajectory, solid=solid)
-
-        building = (pool.submit(build)
+        building = (pool.submit(lambda: Obstacles(*surface.clearance_cloud(), cfg.trajectory))
                     if cfg.trajectory.clearance else None)
         geo = plan_geometry(surface, cfg, required, design_radius, step)
         sched = plan_schedule(geo, cfg, required is not None)

@@ -77,12 +77,10 @@ class Obstacles:
     """The cleaned cloud as obstacles: a KD-tree of it (voxel-thinned to ``voxel_m``) with inward
     normals, and the clearance of the nozzle and of points sampled along the boom's links."""
 
-    def __init__(self, cloud: F64, normals: F64, cfg: TrajectoryConfig, voxel_m: float = 0.05,
-                 solid: NDArray[np.bool_] | None = None):
-        """``solid``: which cloud points are objects (nothing is behind them, see RockCloud)."""
+    def __init__(self, cloud: F64, normals: F64, cfg: TrajectoryConfig, voxel_m: float = 0.05):
         self.cfg = cfg
         self.bound = max(0.5, 2.0 * cfg.link_clearance_m, cfg.nozzle_clearance_m)
-        self.rock = RockCloud(cloud, normals, voxel_m, self.bound, solid=solid)
+        self.rock = RockCloud(cloud, normals, voxel_m, self.bound)
 
     def margins(self, chain: Chain, q: F64) -> tuple[F64, F64, NDArray[np.int64]]:
         """For joint rows q (N, n, no NaN): the nozzle tip's distance to the cloud (N,), the
@@ -96,7 +94,7 @@ class Obstacles:
         d, idx = self.rock.nearest(flat)
         near = np.isfinite(d)
         signed = np.full(len(flat), np.inf)
-        signed[near] = self.rock.offsets(flat[near], idx[near])[0]
+        signed[near] = self.rock.offsets(flat[near], idx[near])
         behind = near & (signed < 0) & (-signed >= 0.7 * d)
         gap = np.minimum(np.where(behind, -d, d), self.bound).reshape(n, -1)
         worst = np.argmin(gap, axis=1)

@@ -202,21 +202,6 @@ def test_compiled_clearance_goal_with_planes_keeps_the_task_and_clears_the_links
     assert (clear.gap(res.q[ok]) >= 0.1).all()
 
 
-def test_nothing_is_behind_an_object_point() -> None:
-    """A rock point measures a sample's clearance along its inward normal (beyond it: behind the
-    rock, negative); an object's point (the duct, a person) by plain distance, whichever side."""
-    pts = np.array([[0.0, 0.0, 0.0], [5.0, 0.0, 0.0]])
-    down = np.tile([0.0, 0.0, -1.0], (2, 1))
-    x = np.array([[0.0, 0.0, 0.2], [5.0, 0.0, 0.2]])
-    rock = RockCloud(pts, down, 0.05, 0.5)
-    objects = RockCloud(pts, down, 0.05, 0.5, solid=np.array([False, True]))
-    s_rock, _ = rock.offsets(x, np.array([0, 1]))
-    s_obj, n_obj = objects.offsets(x, np.array([0, 1]))
-    np.testing.assert_allclose(s_rock, [-0.2, -0.2])
-    np.testing.assert_allclose(s_obj, [-0.2, 0.2])
-    np.testing.assert_allclose(n_obj[1], [0.0, 0.0, 1.0])
-
-
 def test_warm_loads_the_compiled_kernels_a_plan_uses(cfg: Config, chain: Chain) -> None:
     """What the daemon calls at start-up: the redundant solver's and the closed form's kernels."""
     s = IKSolver(chain, cfg.machine.ik)
