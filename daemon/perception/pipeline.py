@@ -168,7 +168,10 @@ def _process(points: F64, cfg: PerceptionConfig, design: DesignProfile, sensor: 
     voxel_of_input = np.full(n_in, -1, np.int64)
     sel = None
     if sensor is not None:
-        r2 = _dot(p, p)
+        # each return's range from its own sensor (a merged cloud's second scan is not cropped
+        # by the first scan's sensor)
+        own = p if rays is None else pts - np.asarray(rays[0], dtype=float)[np.asarray(rays[1])]
+        r2 = _dot(own, own)
         sel = np.flatnonzero((r2 >= cfg.frame.min_range_m ** 2) & (r2 <= cfg.frame.max_range_m ** 2))
         p = p[sel]
         if len(p) < cfg.min_points:

@@ -86,3 +86,17 @@ def test_scans_that_do_not_overlap_cannot_calibrate(cfg: Config, chain: Chain,
     far[:3, 3] += [50.0, 0.0, 0.0]
     with pytest.raises(CalibrationError, match="overlap"):
         from_two_scans(s1, s1, L, far, m, cfg.perception.calibration)
+
+
+def test_merged_scans_keep_each_scans_returns_within_range_of_its_own_sensor(
+        cfg: Config, chain: Chain, two_scans) -> None:  # type: ignore[no-untyped-def]
+    """Each scan is cropped by its own sensor's range; the merged cloud is not cropped again by
+    the first sensor's (which would drop the second scan's far returns)."""
+    from daemon.perception.design import load_design
+    from daemon.perception.scans import perceive
+
+    (q1, s1, _), (q2, s2, _) = two_scans
+    pc = cfg.perception.model_copy(update={"frame": cfg.perception.frame.model_copy(update={"max_range_m": 10.0})})
+    r = perceive([s1, s2], pc, load_design(pc.design, cfg.directory), chain, cfg.machine.lidar_mount, [q1, q2])
+    assert r.counts["input"] > 0.5 * (len(s1) + len(s2))
+    assert (r.voxel_of_input >= 0).all()
