@@ -119,6 +119,44 @@ def angular_spacing(directions: F64) -> float:
     return float(np.sqrt(occupied * (4 * np.pi / (nz * naz)) / n))
 
 
+def ray_cells(directions: F64, spacing: float, cell_spacings: float) -> tuple[I64, int]:
+    """The angular cell of each direction (N, 3) from a sensor, cells ``cell_spacings`` × the
+    scan's angular ``spacing`` wide and of about equal solid angle (rows of elevation, each cut
+    into fewer azimuth cells towards the poles: equal-angle cells there hold too few rays), and
+    the number of cells."""
+    norm = np.maximum(np.linalg.norm(directions, axis=1), 1e-12)
+    el = np.arcsin(np.clip(directions[:, 2] / norm, -1.0, 1.0))
+    az = np.arctan2(directions[:, 1], directions[:, 0])
+    step = max(cell_spacings * spacing, 1e-6)
+    n_rows = int(np.ceil(np.pi / step))
+    row = np.minimum(((el + np.pi / 2) / step).astype(np.int64), n_rows - 1)
+    centre = -np.pi / 2 + (np.arange(n_rows) + 0.5) * step
+    per_row = np.maximum(1, np.ceil(2 * np.pi * np.cos(centre) / step)).astype(np.int64)
+    first = np.concatenate([[0], np.cumsum(per_row)[:-1]])
+    col = np.minimum(((az + np.pi) / (2 * np.pi) * per_row[row]).astype(np.int64), per_row[row] - 1)
+    return first[row] + col, int(first[-1] + per_row[-1])
+
+
+def seen_through(points: F64, sensor: F64, returns: F64, spacing: float, cell_spacings: float,
+                 beyond_m: float) -> NDArray[np.bool_]:
+    """Points (K, 3) that a scan from ``sensor`` saw through: nine in ten of that scan's returns
+    (N, 3, at least 3) in a point's angular cell lie more than ``beyond_m`` farther than the
+    point, so its rays passed where the point is (free space: dust another scan caught, not a
+    solid object; at an object's silhouette some of the cell's rays stop at it, so its edge
+    stays)."""
+    cell_r, n_cells = ray_cells(returns - sensor, spacing, cell_spacings)
+    rng_r = np.linalg.norm(returns - sensor, axis=1)
+    cell_p, _ = ray_cells(points - sensor, spacing, cell_spacings)
+    rng_p = np.linalg.norm(points - sensor, axis=1)
+    # returns sorted by (cell, range): the count beyond a range in a cell by one search
+    reach = float(max(rng_r.max(initial=0.0), rng_p.max(initial=0.0))) + beyond_m + 1.0
+    keys = np.sort(cell_r * reach + rng_r)
+    in_cell = np.bincount(cell_r, minlength=n_cells)[cell_p]
+    end = np.searchsorted(keys, (cell_p + 1) * reach)
+    beyond = end - np.searchsorted(keys, cell_p * reach + rng_p + beyond_m)
+    return (in_cell >= 3) & (beyond >= 0.9 * in_cell)
+
+
 def stopped_share(directions: F64, comp: I64, spacing: float, cell_spacings: float,
                   scan: I64 | None = None) -> F64:
     """For returns with directions (N, 3) from their sensor and the component of each (−1: none),
@@ -131,21 +169,9 @@ def stopped_share(directions: F64, comp: I64, spacing: float, cell_spacings: flo
     it holds at that spacing (where rays found nothing within range). ``scan`` (N,): which scan of a merged
     cloud each return is from (cells are per scan: each scan's own rays). Returns (N,), NaN for
     returns of no component."""
-    norm = np.maximum(np.linalg.norm(directions, axis=1), 1e-12)
-    el = np.arcsin(np.clip(directions[:, 2] / norm, -1.0, 1.0))
-    az = np.arctan2(directions[:, 1], directions[:, 0])
-    step = max(cell_spacings * spacing, 1e-6)
-    # cells of about equal solid angle: rows of elevation, each cut into fewer azimuth cells
-    # towards the poles (equal-angle cells there hold too few rays to tell dust from solid)
-    n_rows = int(np.ceil(np.pi / step))
-    row = np.minimum(((el + np.pi / 2) / step).astype(np.int64), n_rows - 1)
-    centre = -np.pi / 2 + (np.arange(n_rows) + 0.5) * step
-    per_row = np.maximum(1, np.ceil(2 * np.pi * np.cos(centre) / step)).astype(np.int64)
-    first = np.concatenate([[0], np.cumsum(per_row)[:-1]])
-    col = np.minimum(((az + np.pi) / (2 * np.pi) * per_row[row]).astype(np.int64), per_row[row] - 1)
-    cell = first[row] + col
+    cell, n_cells = ray_cells(directions, spacing, cell_spacings)
     if scan is not None:
-        cell = cell + np.asarray(scan, dtype=np.int64) * (int(first[-1]) + int(per_row[-1]))
+        cell = cell + np.asarray(scan, dtype=np.int64) * n_cells
     ids, cell_c = np.unique(cell, return_inverse=True)
     # at least half the rays a cell holds at the scan's spacing: where the rays found nothing
     # within range (cropped, dropped out), a lone dust return must not stop "all" of them

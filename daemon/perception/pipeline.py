@@ -50,6 +50,7 @@ from daemon.perception.filters import (
     face_station,
     fit_floor,
     footprint,
+    seen_through,
     stopped_share,
 )
 from daemon.perception.profile import bin_index, fill_angles
@@ -338,6 +339,16 @@ def _process(points: F64, cfg: PerceptionConfig, design: DesignProfile, sensor: 
             num = np.bincount(vox[mine], weights=share[mine], minlength=len(q))
             den = np.bincount(vox[mine], minlength=len(q))
             solid_q = num >= ob.solid_share * np.maximum(den, 1)
+            if rays is not None and len(sensors) > 1:
+                # a solid-looking voxel another scan's rays passed through is free space (dust
+                # near one sensor that the other scan saw the lining beyond)
+                for j in range(len(sensors)):
+                    check = cand[solid_q[cand]]
+                    check = check[np.bincount(vox[scan_of != j], minlength=len(q))[check] > 0]
+                    if check.size:
+                        free = seen_through(q[check] + origin, sensors[j], p[scan_of == j] + origin,
+                                            ray_spacing, ob.solid_cell_spacings, ob.free_space_m)
+                        solid_q[check[free]] = False
             obstacles = q[cand[solid_q[cand]]] + origin
     lining_frac = np.count_nonzero(cls == PART_LINING) / len(q)
     if lining_frac < 0.2:

@@ -170,6 +170,9 @@ class ObjectsConfig(StrictModel):
                                "directions (dust stops a few percent; needs the sensor position)")
     solid_cell_spacings: float = Field(3.0, ge=1.0, le=100.0, description="angular cells of that "
                                        "test, in the scan's angular spacings")
+    free_space_m: float = Field(0.3, gt=0.0, le=10.0, description="merged scans: a solid-looking "
+                                "point is free space where most of another scan's rays in its "
+                                "direction returned more than this beyond it")
 
 
 class DenoiseConfig(StrictModel):

@@ -12,7 +12,7 @@ from daemon.config import Config
 from daemon.kinematics.chain import Chain
 from daemon.kinematics.geometry import angle_between
 from daemon.perception.design import load_design
-from daemon.perception.filters import angular_spacing, stopped_share
+from daemon.perception.filters import angular_spacing, seen_through, stopped_share
 from daemon.perception.frame import transform
 from daemon.perception.pipeline import NOISE, OBJECT, PART_FACE, PART_FLOOR, PART_LINING, PerceptionError, process_scan
 from drivers.lidar.scan import CLUTTER_LABELS, LABEL, LINING_LABELS
@@ -122,6 +122,20 @@ def test_stopped_share_counts_each_scan_of_a_merged_cloud_on_its_own_rays() -> N
     # (below 1 where a cell holds fewer than half its expected rays: random directions)
     assert np.nanmean(per_scan) > 0.8
     assert 0.3 < np.nanmean(mixed) < 0.6
+
+
+def test_a_point_another_scan_saw_through_is_free_space() -> None:
+    """A scan from the origin whose rays reach a wall 10 m away, except where a plate 5 m away
+    stops them: a point 5 m out where the wall was seen is free space, one on the plate is not."""
+    rng = np.random.default_rng(8)
+    d = rng.normal(size=(60_000, 3))
+    d[:, 0] = np.abs(d[:, 0]) + 2.0
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    plate = d[:, 1] > 0.05
+    returns = d * np.where(plate, 5.0, 10.0)[:, None]
+    probe = np.array([[5.0, -0.5, 0.0], [5.0, 0.8, 0.1]])  # beside the plate, on the plate
+    free = seen_through(probe, np.zeros(3), returns, angular_spacing(d), 3.0, 0.3)
+    assert free.tolist() == [True, False]
 
 
 def test_result_parametrises_the_surface_and_its_normals_face_inward(cfg: Config, straight
