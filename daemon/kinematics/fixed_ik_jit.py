@@ -24,7 +24,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from daemon.kinematics.chain import F64, PRISMATIC, REVOLUTE
+from daemon.kinematics.chain import F64, PRISMATIC, REVOLUTE, Chain
 from daemon.kinematics.fixed_ik import LIMIT_TOL
 
 if TYPE_CHECKING:
@@ -45,6 +45,41 @@ _TWO_PI = 2.0 * math.pi
 _INV_TWO_PI = 1.0 / _TWO_PI
 
 
+def link_tables(chain: Chain) -> tuple[I64, F64]:
+    """The chain for the kernels: links (L, 2) kind (K_*) and joint (−1 for fixed links) of each
+    link; par (L, 7) cos θ, sin θ of the constant θ, d, a, cos α, sin α, offset (D-H zeros exact,
+    as in Chain: cos 90° would be 6e-17)."""
+    kinds = {REVOLUTE: K_REVOLUTE, PRISMATIC: K_PRISMATIC}
+    links = np.array([(kinds.get(lk.kind, K_FIXED), lk.joint) for lk in chain.links], dtype=np.int64)
+    par = np.array([(math.cos(lk.theta), math.sin(lk.theta), lk.d, lk.a, math.cos(lk.alpha),
+                     math.sin(lk.alpha), lk.offset) for lk in chain.links], dtype=np.float64)
+    par[:, [L_CT, L_ST, L_CA, L_SA]] = np.round(par[:, [L_CT, L_ST, L_CA, L_SA]], 15)
+    return links, par
+
+
+@numba.njit(cache=True, inline="always")  # inlined: a call per link costs more than the link
+def link_step(R: F64, t: F64, kind: int, q: float, par: F64, i: int) -> None:
+    """D-H link i applied in place to a frame kept as columns (R[j] = column j) and origin t, as
+    Chain._walk does it; q: the link's joint value (unused for a fixed link), par: the table of
+    :func:`link_tables`."""
+    if kind == K_REVOLUTE:
+        th = q + par[i, L_OFF]
+        ct, st = math.cos(th), math.sin(th)
+        d = par[i, L_D]
+    else:
+        ct, st = par[i, L_CT], par[i, L_ST]
+        d = q + par[i, L_OFF] if kind == K_PRISMATIC else par[i, L_D]
+    a, ca, sa = par[i, L_A], par[i, L_CA], par[i, L_SA]
+    for m in range(3):
+        c0 = R[0, m] * ct + R[1, m] * st
+        c1 = R[1, m] * ct - R[0, m] * st
+        c2 = R[2, m]
+        t[m] += c2 * d + c0 * a
+        R[0, m] = c0
+        R[1, m] = c1 * ca + c2 * sa
+        R[2, m] = c2 * ca - c1 * sa
+
+
 def constants(ik: FixedJointIK) -> tuple[F64, I64, I64, F64, F64, F64]:
     """A solver's constants as :func:`solve_pose` takes them after T: c, idx, links, par, lim, tol.
 
@@ -57,10 +92,7 @@ def constants(ik: FixedJointIK) -> tuple[F64, I64, I64, F64, F64, F64]:
     c = np.concatenate([scalars, ik.v, ik.w, ik.t0[:2], ik.s[:2], ik.R_GM.ravel(), ik.frozen_val])
     idx = np.array(ik.free + ik.frozen_idx, dtype=np.int64)
     ch = ik.chain
-    kinds = {REVOLUTE: K_REVOLUTE, PRISMATIC: K_PRISMATIC}
-    links = np.array([(kinds.get(lk.kind, K_FIXED), lk.joint) for lk in ch.links], dtype=np.int64)
-    par = np.array([(np.cos(lk.theta), np.sin(lk.theta), lk.d, lk.a, np.cos(lk.alpha), np.sin(lk.alpha),
-                     lk.offset) for lk in ch.links], dtype=np.float64)
+    links, par = link_tables(ch)
     lim = np.stack([ch.lower, ch.upper]).astype(np.float64)
     return c, idx, links, par, lim, np.array([ik.tol_pos, ik.tol_ang, LIMIT_TOL])
 
@@ -176,23 +208,8 @@ def _fk_error(qk: F64, T: F64, links: I64, par: F64, R: F64, t: F64) -> tuple[fl
     R[0, 0] = R[1, 1] = R[2, 2] = 1.0  # R[j] = column j
     t[:] = 0.0
     for i in range(links.shape[0]):
-        kind, joint = links[i, 0], links[i, 1]
-        if kind == K_REVOLUTE:
-            th = qk[joint] + par[i, L_OFF]
-            ct, st = math.cos(th), math.sin(th)
-            d = par[i, L_D]
-        else:
-            ct, st = par[i, L_CT], par[i, L_ST]
-            d = qk[joint] + par[i, L_OFF] if kind == K_PRISMATIC else par[i, L_D]
-        a, ca, sa = par[i, L_A], par[i, L_CA], par[i, L_SA]
-        for m in range(3):
-            c0 = R[0, m] * ct + R[1, m] * st
-            c1 = R[1, m] * ct - R[0, m] * st
-            c2 = R[2, m]
-            t[m] += c2 * d + c0 * a
-            R[0, m] = c0
-            R[1, m] = c1 * ca + c2 * sa
-            R[2, m] = c2 * ca - c1 * sa
+        joint = links[i, 1]
+        link_step(R, t, links[i, 0], qk[joint] if joint >= 0 else 0.0, par, i)
     pe = 0.0
     chord2 = 0.0
     for m in range(3):

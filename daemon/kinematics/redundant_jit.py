@@ -14,6 +14,9 @@ target); compiled, one iteration of one target is about a microsecond.
 Importing this module imports numba (~0.5 s), so redundant_ik.py imports it on first use. The
 first call in a process with an empty cache compiles (seconds); ``cache=True`` keeps the result in
 __pycache__. Everything the kernel reads comes in as arguments (numba's cache freezes globals).
+The D-H link step and the chain's tables are fixed_ik_jit's (one walk of the chain for both
+kernels); numba's cache does not see changes to a function another module's kernel calls, so a
+change to ``link_step`` needs this module's cache files deleted.
 """
 
 from __future__ import annotations
@@ -25,7 +28,8 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from daemon.kinematics.chain import F64, PRISMATIC, REVOLUTE
+from daemon.kinematics.chain import F64
+from daemon.kinematics.fixed_ik_jit import link_step, link_tables
 
 if TYPE_CHECKING:
     from daemon.kinematics.redundant_ik import RedundantIK
@@ -33,8 +37,6 @@ if TYPE_CHECKING:
 I64 = NDArray[np.int64]
 B1 = NDArray[np.bool_]
 
-K_REVOLUTE, K_PRISMATIC, K_FIXED = range(3)
-L_CT, L_ST, L_D, L_A, L_CA, L_SA, L_OFF = range(7)
 # layout of the joint table ``jt`` (rows): lower, upper, range, mid, scale, mobility, step limit,
 # 1 for a revolute joint
 J_LO, J_HI, J_RANGE, J_MID, J_SCALE, J_MOB, J_STEP, J_REV = range(8)
@@ -50,12 +52,7 @@ def constants(ik: RedundantIK) -> tuple[I64, F64, F64, F64, I64]:
     """A solver's constants as :func:`solve_batch` takes them after the targets: links, par, jt,
     c, ci (see the layouts above)."""
     ch, cfg = ik.chain, ik.cfg
-    kinds = {REVOLUTE: K_REVOLUTE, PRISMATIC: K_PRISMATIC}
-    links = np.array([[kinds.get(lk.kind, K_FIXED), lk.joint] for lk in ch.links], dtype=np.int64)
-    par = np.array([[math.cos(lk.theta), math.sin(lk.theta), lk.d, lk.a, math.cos(lk.alpha),
-                     math.sin(lk.alpha), lk.offset] for lk in ch.links])
-    # D-H zeros stay zeros, as in Chain (cos 90° is 6e-17 otherwise)
-    par[:, [L_CT, L_ST, L_CA, L_SA]] = np.round(par[:, [L_CT, L_ST, L_CA, L_SA]], 15)
+    links, par = link_tables(ch)
     jt = np.stack([ch.lower, ch.upper, ch.range, ch.mid, ik.scale, ik.mobility, ik.step_limit,
                    ch.revolute.astype(float)])
     wj, singular = ik.wrist if ik.wrist is not None and cfg.weight_wrist > 0 else (-1, 0.0)
@@ -78,29 +75,14 @@ def _task(q: F64, pt: F64, xt: F64, links: I64, par: F64, jt: F64, rot: float, J
     R[0, 0] = R[1, 1] = R[2, 2] = 1.0
     t[:] = 0.0
     for i in range(links.shape[0]):
-        kind, joint = links[i, 0], links[i, 1]
+        joint = links[i, 1]
         for m in range(3):
             Ol[i, m] = t[m]
         if joint >= 0:
             for m in range(3):
                 Z[joint, m] = R[2, m]
                 Og[joint, m] = t[m]
-        if kind == K_REVOLUTE:
-            th = q[joint] + par[i, L_OFF]
-            ct, st = math.cos(th), math.sin(th)
-            d = par[i, L_D]
-        else:
-            ct, st = par[i, L_CT], par[i, L_ST]
-            d = q[joint] + par[i, L_OFF] if kind == K_PRISMATIC else par[i, L_D]
-        a, ca, sa = par[i, L_A], par[i, L_CA], par[i, L_SA]
-        for m in range(3):
-            c0 = R[0, m] * ct + R[1, m] * st
-            c1 = R[1, m] * ct - R[0, m] * st
-            c2 = R[2, m]
-            t[m] += c2 * d + c0 * a
-            R[0, m] = c0
-            R[1, m] = c1 * ca + c2 * sa
-            R[2, m] = c2 * ca - c1 * sa
+        link_step(R, t, links[i, 0], q[joint] if joint >= 0 else 0.0, par, i)
     for m in range(3):
         Ol[links.shape[0], m] = t[m]
     for j in range(n):
