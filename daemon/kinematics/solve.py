@@ -300,23 +300,30 @@ class IKSolver:
         q = self.smooth_path(P, D, q)
         if clearance is not None:
             # the links are kept off the rock afterwards, in one batch, then smoothed again
-            q = self.smooth_path(P, D, self.clear_path(P, D, q, clearance))
+            q = self.smooth_path(P, D, self.clear_path(P, D, q, clearance)[0])
         return q, reason
 
-    def clear_path(self, P: F64, D: F64, q_path: F64, clearance: Clearance) -> F64:
+    def clear_path(self, P: F64, D: F64, q_path: F64, clearance: Clearance,
+                   gap: F64 | None = None) -> tuple[F64, F64]:
         """Points of a solved path (NaN rows are holes) whose links come nearer the rock than the
         clearance margin, solved again in one batch with the clearance goal; a new solution is
-        kept where it converged and is clearer."""
+        kept where it converged and is clearer. ``gap``: each row's clearance if known. Returns
+        the joints and each row's clearance after (inf for NaN rows)."""
         q = np.array(q_path, dtype=float, copy=True)
         ok = np.flatnonzero(~np.isnan(q[:, 0]))
-        if ok.size == 0:
-            return q
-        near = ok[clearance.gap(q[ok]) < clearance.margin]
+        if gap is None:
+            gap = np.full(len(q), np.inf)
+            gap[ok] = clearance.gap(q[ok])
+        else:
+            gap = np.array(gap, dtype=float, copy=True)
+        near = ok[gap[ok] < clearance.margin]
         if near.size:
             res = self.redundant.solve(P[near], D[near], q[near], clearance=clearance)
-            better = res.converged & (clearance.gap(res.q) > clearance.gap(q[near]))
+            new_gap = clearance.gap(res.q)
+            better = res.converged & (new_gap > gap[near])
             q[near[better]] = res.q[better]
-        return q
+            gap[near[better]] = new_gap[better]
+        return q, gap
 
     def _flip(self, q: F64) -> F64:
         """The other wrist branch: roll + π and tilt mirrored, the spray axis unchanged."""

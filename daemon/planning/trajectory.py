@@ -200,8 +200,7 @@ def solve_joints(solver: IKSolver, path: SprayPath, frame: TunnelFrame, cfg: Tra
             fixable = obstacles.rock.nearest(P)[0] >= cfg.nozzle_clearance_m
             near = np.flatnonzero(ok & fixable & (gap < clear.margin))
             if near.size:
-                q[near] = solver.clear_path(P[near], D[near], q[near], clear)
-                gap[near] = clear.gap(q[near])
+                q[near], gap[near] = solver.clear_path(P[near], D[near], q[near], clear, gap[near])
             q = _clear_from_neighbours(solver, P, D, q, chunks, clear, cfg.link_clearance_m, gap=gap,
                                        fixable=fixable)
             q = solver.smooth_path(P, D, q)
