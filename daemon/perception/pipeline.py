@@ -168,13 +168,15 @@ def _process(points: F64, cfg: PerceptionConfig, design: DesignProfile, sensor: 
     p = pts - origin
     voxel_of_input = np.full(n_in, -1, np.int64)
     sel = None
+    # each return's ray from its own sensor (a merged cloud's second scan is cropped by its own
+    # sensor, not again by the first's) and which scan it is from
+    sensors = None if rays is None else np.asarray(rays[0], dtype=float)
+    scan_of = np.zeros(n_in, dtype=np.int64) if rays is None else np.asarray(rays[1], dtype=np.int64)
+    ray_dir = p if sensors is None else pts - sensors[scan_of]
     if sensor is not None:
-        # each return's range from its own sensor (a merged cloud's second scan is not cropped
-        # by the first scan's sensor)
-        own = p if rays is None else pts - np.asarray(rays[0], dtype=float)[np.asarray(rays[1])]
-        r2 = _dot(own, own)
+        r2 = _dot(ray_dir, ray_dir)
         sel = np.flatnonzero((r2 >= cfg.frame.min_range_m ** 2) & (r2 <= cfg.frame.max_range_m ** 2))
-        p = p[sel]
+        p, ray_dir, scan_of = p[sel], ray_dir[sel], scan_of[sel]
         if len(p) < cfg.min_points:
             raise PerceptionError(f"only {len(p)} points within {cfg.frame.min_range_m}–"
                                   f"{cfg.frame.max_range_m} m of the sensor: not a tunnel scan "
@@ -324,12 +326,8 @@ def _process(points: F64, cfg: PerceptionConfig, design: DesignProfile, sensor: 
             comp_c, _ = components(slu_q[cand], ob.grid_m)
             comp_q = np.full(len(q), -1, np.int64)
             comp_q[cand] = comp_c
-            if rays is None:
-                ray_dir, scan_of, ray_spacing = p, np.zeros(len(p), dtype=np.int64), spacing
-            else:
-                sensors, which = np.asarray(rays[0], dtype=float), np.asarray(rays[1], dtype=np.int64)
-                scan_of = which if sel is None else which[sel]
-                ray_dir = p + origin - sensors[scan_of]
+            ray_spacing = spacing
+            if sensors is not None:
                 # one scan's own angular spacing (the merged cloud is denser than any one scan)
                 own = ray_dir[scan_of == 0]
                 ray_spacing = angular_spacing(own[:: max(1, len(own) // 200_000)])
@@ -339,7 +337,7 @@ def _process(points: F64, cfg: PerceptionConfig, design: DesignProfile, sensor: 
             num = np.bincount(vox[mine], weights=share[mine], minlength=len(q))
             den = np.bincount(vox[mine], minlength=len(q))
             solid_q = num >= ob.solid_share * np.maximum(den, 1)
-            if rays is not None and len(sensors) > 1:
+            if sensors is not None and len(sensors) > 1:
                 # a solid-looking voxel another scan's rays passed through is free space (dust
                 # near one sensor that the other scan saw the lining beyond)
                 for j in range(len(sensors)):
