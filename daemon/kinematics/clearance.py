@@ -13,6 +13,8 @@ task's null space: the nozzle stays on its target while the boom bends away from
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.ndimage import distance_transform_edt
@@ -23,6 +25,22 @@ from daemon.kinematics.chain import F64, REVOLUTE, Chain
 _CELL_M = 0.15  # cell of the distance grid that answers "no rock within the bound"
 _PARALLEL_QUERIES = 4000  # more candidate queries than this go on two threads
 _GRID_PAD_M = 1.5  # the grid reaches at least this far beyond the rock
+_LEAF = 32  # k-d tree leaf size: a bounded query that finds nothing within its bound (most that pass
+# the grid screen) visits fewer nodes in larger leaves (16k queries: 0.14 s at 16, 0.10 s at 32)
+
+
+def _screen() -> Callable[..., NDArray[np.int64]]:
+    """The compiled cell screen (clearance_jit.py), imported on first use (numba takes ~0.5 s to
+    import)."""
+    from daemon.kinematics.clearance_jit import near_points
+
+    return near_points
+
+
+def warm_screen() -> None:
+    """Load the compiled screen now (see IKSolver.warm)."""
+    _screen()(np.zeros((1, 3)), np.zeros(3), 1.0, np.zeros(3, dtype=np.int64),
+              np.zeros(3, dtype=np.int64), np.zeros(1, dtype=bool))
 
 
 class RockCloud:
@@ -57,7 +75,7 @@ class RockCloud:
         self.points = pts[first]
         self.normals = nrm[first] / np.linalg.norm(nrm[first], axis=1, keepdims=True)
         # the sliding-midpoint rule builds in half the time of a median split, queries as fast
-        self.tree = cKDTree(self.points, balanced_tree=False)
+        self.tree = cKDTree(self.points, leafsize=_LEAF, balanced_tree=False)
         self.bound = float(bound_m)
         reach = self.bound + np.sqrt(3.0) * _CELL_M
         if grid is None:
@@ -71,11 +89,12 @@ class RockCloud:
             empty[cells[:, 0], cells[:, 1], cells[:, 2]] = False
             grid = origin, distance_transform_edt(empty, sampling=_CELL_M).astype(np.float32)
         self.grid = grid
-        self.origin = grid[0]
+        self.origin = np.ascontiguousarray(grid[0], dtype=float)
         self.near = grid[1] < reach
         self._near_flat = self.near.ravel()
-        self._strides = np.array([self.near.shape[1] * self.near.shape[2], self.near.shape[2], 1])
-        self._last = np.array(self.near.shape) - 1
+        self._strides = np.array([self.near.shape[1] * self.near.shape[2], self.near.shape[2], 1],
+                                 dtype=np.int64)
+        self._last = np.array(self.near.shape, dtype=np.int64) - 1
 
     def subset(self, voxel_m: float, bound_m: float) -> RockCloud:
         """The same rock thinned to ``voxel_m`` with another search bound, sharing the distance grid."""
@@ -92,9 +111,8 @@ class RockCloud:
         d = np.full(len(x), np.inf)
         idx = np.full(len(x), len(self.points), dtype=np.int64)
         # a point outside the grid is clipped into its padding, which is never near
-        c = np.floor((x - self.origin) * (1.0 / _CELL_M)).astype(np.int64)
-        np.clip(c, 0, self._last, out=c)
-        cand = np.flatnonzero(self._near_flat[c @ self._strides])
+        cand = _screen()(np.ascontiguousarray(x, dtype=float), self.origin, 1.0 / _CELL_M,
+                         self._last, self._strides, self._near_flat)
         if cand.size:
             # a large batch (a whole pass's postures) on both cores: planning runs while the boom
             # stands still, beside a control loop that needs little

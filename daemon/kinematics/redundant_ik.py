@@ -17,6 +17,10 @@ reason: a joint held at a limit, a singular posture, or out of reach.
 
 from __future__ import annotations
 
+import itertools
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -27,11 +31,14 @@ from scipy.spatial.transform import Rotation
 from daemon.kinematics.chain import F64, Chain
 from daemon.kinematics.clearance import Clearance
 from daemon.kinematics.geometry import angle_between, unit, wrap_angle
+from daemon.kinematics.selection import nearest_equivalent
 from daemon.kinematics.settings import RedundantConfig
 
 _STALL_WINDOW = 25
 _PLANE_MOVE = 2.0  # compiled clearance goal: a sample this far (× margin) from its look-up looks again
 _CLEAR_PATIENCE = 15  # clearance-goal iterations without a millimetre's gain before it gives up
+_PARALLEL_TARGETS = 500  # a compiled batch gets a thread per this many targets, up to _WORKERS
+_WORKERS = max(1, min(4, os.cpu_count() or 1))
 
 
 @dataclass(frozen=True)
@@ -46,6 +53,26 @@ class RedundantResult:
     condition: F64
     iterations: NDArray[np.int64]
     reason: list[str | None]
+
+
+def _split(n: int) -> list[tuple[int, int]]:
+    """Row ranges of a batch of n targets, one per worker thread (one range below
+    ``_PARALLEL_TARGETS`` targets: a thread hand-off costs more than it saves there)."""
+    k = min(_WORKERS, max(1, n // _PARALLEL_TARGETS))
+    edges = np.linspace(0, n, k + 1).astype(int)
+    return list(itertools.pairwise(edges.tolist()))
+
+
+_pool_lock = threading.Lock()
+_pool_obj: ThreadPoolExecutor | None = None
+
+
+def _pool() -> ThreadPoolExecutor:
+    global _pool_obj
+    with _pool_lock:
+        if _pool_obj is None:
+            _pool_obj = ThreadPoolExecutor(max_workers=_WORKERS, thread_name_prefix="ik")
+        return _pool_obj
 
 
 class RedundantIK:
@@ -211,6 +238,42 @@ class RedundantIK:
         _, _, perr, aerr = self._task(q, pt, xt, Rt)
         return self._result(q, pt, perr, aerr, iters)
 
+    def solve_chain(self, positions: ArrayLike, directions: ArrayLike, start: ArrayLike
+                    ) -> tuple[F64, int]:
+        """5-D targets in order, each from the previous one's solution (the first from
+        ``start``), stopping at the first that does not converge: (joints (N, n), how many leading
+        rows converged). Each solution is moved by whole turns nearest the previous one. The
+        compiled kernel does the whole run in one call; without it, one :meth:`solve` per target."""
+        pt = np.atleast_2d(np.asarray(positions, dtype=float))
+        xt = unit(np.atleast_2d(np.asarray(directions, dtype=float)))
+        q0 = np.asarray(start, dtype=float)
+        if pt.shape[1:] != (3,) or xt.shape != pt.shape or q0.shape != (self.chain.n,):
+            raise ValueError(f"targets (N, 3), axes (N, 3) and a start ({self.chain.n},) must agree, "
+                             f"got {pt.shape}, {xt.shape} and {q0.shape}")
+        if not (np.isfinite(pt).all() and np.isfinite(xt).all() and np.isfinite(q0).all()):
+            raise ValueError("targets, axes and start must be finite")
+        if self.compiled:
+            rj, (links, par, jt, c, ci) = self._kernel()
+            q, m = rj.solve_chain(np.ascontiguousarray(pt), np.ascontiguousarray(xt),
+                                  q0.copy(), self._joint_link, links, par, jt, c, ci)
+            return q, int(m)
+        out = np.full((len(pt), self.chain.n), np.nan)
+        prev = q0
+        for k in range(len(pt)):
+            res = self.solve(pt[k:k + 1], xt[k:k + 1], prev[None])
+            if not res.converged[0]:
+                return out, k
+            out[k] = prev = nearest_equivalent(self.chain, res.q[0], prev)
+        return out, len(pt)
+
+    def _kernel(self) -> tuple[Any, tuple[Any, ...]]:
+        if self._jit is None:
+            # imported on first use: numba takes ~0.5 s to import, which start-up should not pay
+            from daemon.kinematics import redundant_jit
+
+            self._jit = redundant_jit, redundant_jit.constants(self)
+        return self._jit
+
     def _solve_compiled(self, pt: F64, xt: F64, seed: F64, clearance: Clearance | None) -> RedundantResult:
         """5-D targets through the compiled kernel (redundant_jit.py): the same iterations as the
         numpy loop of :meth:`solve`. With ``clearance`` the rock's nearest points to every link
@@ -218,18 +281,21 @@ class RedundantIK:
         plane at its nearest point, until a sample has moved more than ``_PLANE_MOVE`` × the margin
         from where it was looked up (a step can move a link's far end by decimetres); then the
         rock is looked up again for the targets that stopped."""
-        if self._jit is None:
-            # imported on first use: numba takes ~0.5 s to import, which start-up should not pay
-            from daemon.kinematics import redundant_jit
-
-            self._jit = redundant_jit, redundant_jit.constants(self)
-        rj, (links, par, jt, c, ci) = self._jit
+        rj, (links, par, jt, c, ci) = self._kernel()
         cfg, n = self.cfg, pt.shape[0]
         P, X = np.ascontiguousarray(pt), np.ascontiguousarray(xt)
         jl = self._joint_link
         if clearance is None or cfg.null_gain <= 0:
-            q, perr, aerr, iters, cond = rj.solve_batch(P, X, np.ascontiguousarray(seed, dtype=float), jl,
-                                                        links, par, jt, c, ci)
+            S = np.ascontiguousarray(seed, dtype=float)
+            parts = _split(n)
+            if len(parts) == 1:
+                out = rj.solve_batch(P, X, S, jl, links, par, jt, c, ci)
+            else:  # the kernel releases the GIL: a large batch is solved on several threads
+                done = list(_pool().map(lambda ab: rj.solve_batch(P[ab[0]:ab[1]], X[ab[0]:ab[1]],
+                                                                   S[ab[0]:ab[1]], jl, links, par, jt, c, ci),
+                                        parts))
+                out = tuple(np.concatenate([d[i] for d in done]) for i in range(5))
+            q, perr, aerr, iters, cond = out
             return self._result(q, pt, perr, aerr, iters, cond)
         q = np.ascontiguousarray(seed, dtype=float).copy()
         seed_c = q.copy()

@@ -345,12 +345,13 @@ def finish(P: F64, X: F64, q: F64, links: I64, par: F64, jt: F64, c: F64) -> tup
     return perr, aerr, cond
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def solve_batch(P: F64, X: F64, seeds: F64, jl: I64, links: I64, par: F64, jt: F64, c: F64,
                 ci: I64) -> tuple[F64, F64, F64, I64, F64]:
     """The whole solve without the clearance goal in one call (a call into the kernel costs
     ~10 µs, the point-by-point path solver makes hundreds): seeds (N, n) clipped to the limits
-    here; returns q, position and angle errors, iterations and conditioning."""
+    here; returns q, position and angle errors, iterations and conditioning. It runs without
+    the GIL, so that a large batch can be split over threads."""
     N, n = seeds.shape
     q = np.empty((N, n))
     for k in range(N):
@@ -367,3 +368,41 @@ def solve_batch(P: F64, X: F64, seeds: F64, jl: I64, links: I64, par: F64, jt: F
             np.zeros(0), np.zeros(0, dtype=np.int64), np.zeros(0), jl, links, par, jt, c, ci)
     perr, aerr, cond = finish(P, X, q, links, par, jt, c)
     return q, perr, aerr, iters, cond
+
+
+@numba.njit(cache=True, nogil=True)
+def solve_chain(P: F64, X: F64, start: F64, jl: I64, links: I64, par: F64, jt: F64, c: F64,
+                ci: I64) -> tuple[F64, int]:
+    """Targets in order, each solved from the previous one's solution (the first from
+    ``start``), as the path solver's point-by-point refinement does with one kernel call per
+    point: stops at the first target that does not converge (for the caller's fresh seeds).
+    Each solution is turned by whole turns nearest the previous one where its limits allow
+    (selection.nearest_equivalent). Returns the joints (N, n) and how many leading targets
+    converged (their rows are valid)."""
+    N, n = P.shape[0], start.shape[0]
+    out = np.empty((N, n))
+    one_q, one_seed = np.empty((1, n)), np.empty((1, n))
+    done, iters = np.zeros(1, dtype=np.bool_), np.zeros(1, dtype=np.int64)
+    window, best, since = np.full(1, np.inf), np.full(1, -np.inf), np.zeros(1, dtype=np.int64)
+    none3 = np.zeros((1, 0, 3))
+    prev = start.copy()
+    for k in range(N):
+        for j in range(n):
+            one_q[0, j] = min(max(prev[j], jt[J_LO, j]), jt[J_HI, j])
+            one_seed[0, j] = one_q[0, j]
+        done[0], iters[0], window[0], best[0], since[0] = False, 0, np.inf, -np.inf, 0
+        iterate(P[k:k + 1], X[k:k + 1], one_seed, one_q, done, iters, window, best, since,
+                ci[I_MAX_IT], none3, none3, none3, np.zeros(0), np.zeros(0, dtype=np.int64),
+                np.zeros(0), jl, links, par, jt, c, ci)
+        perr, aerr, _ = finish(P[k:k + 1], X[k:k + 1], one_q, links, par, jt, c)
+        if not (perr[0] < c[C_PTOL] * 10 and aerr[0] < c[C_ATOL] * 10):
+            return out, k
+        for j in range(n):
+            v = one_q[0, j]
+            if jt[J_REV, j] > 0:  # selection.nearest_equivalent: the 2π turn nearest the last one
+                w = v + 2.0 * math.pi * np.round((prev[j] - v) / (2.0 * math.pi))
+                if jt[J_LO, j] <= w <= jt[J_HI, j]:
+                    v = w
+            out[k, j] = v
+            prev[j] = v
+    return out, N

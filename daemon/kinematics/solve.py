@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from daemon.kinematics.chain import F64, Chain
-from daemon.kinematics.clearance import Clearance
+from daemon.kinematics.clearance import Clearance, warm_screen
 from daemon.kinematics.fixed_ik import FixedJointIK, FixedSolutions
 from daemon.kinematics.geometry import unit, wrap_angle
 from daemon.kinematics.redundant_ik import RedundantIK
@@ -96,10 +96,13 @@ class IKSolver:
         """Load the compiled IK kernels now (their first use in a process loads them from numba's
         cache, ~0.5 s, or compiles them, seconds, after an install), so that a plan does not:
         the redundant solver's (with and without a clearance goal is the same kernel) and the
-        closed form's for one pose and for a few."""
+        closed form's for one pose and for a few, the redundant solver's run along a path, and
+        the rock queries' screen."""
         ch = self.chain
         T = ch.fk(ch.mid)
         self.polish.solve(T[None, :3, 3], T[None, :3, 0], ch.mid[None])
+        self.redundant.solve_chain(T[None, :3, 3], T[None, :3, 0], ch.mid)
+        warm_screen()
         self.fixed.solve(T)
         self.fixed.solve(np.stack([T, T]))
 
@@ -237,18 +240,31 @@ class IKSolver:
                     prev: F64 | None) -> F64 | None:
         """Solve points idx in order, each from the previous solution with the null-space goals
         (they keep the joints off their limits and the swing near 0 as the path goes on), then
-        from fresh seeds; returns the last one."""
-        for i in idx:
-            r = None
+        from fresh seeds; returns the last one. The runs from the previous solution go through
+        the redundant solver's chained solve (one kernel call for a run, not one per point)."""
+        pos = 0
+        while pos < len(idx):
             if prev is not None:
-                r = self._refine(P[i], D[i], [prev], None)
-            if r is None or r.chosen is None:
-                far = self.chain.beyond_reach(P[i])
-                # a point of a path gets a few fresh seeds, not every one a lone target gets:
-                # an unreachable point must not cost seconds
-                seeds = itertools.islice(self._seed_list(P[i:i + 1], D[i:i + 1], prev), _PATH_SEEDS)
-                r = (IKResult(np.zeros((0, self.chain.n)), None, far) if far
-                     else self._refine(P[i], D[i], seeds, None))
+                run = idx[pos:]
+                qs, m = self.redundant.solve_chain(P[run], D[run], prev)
+                for k in range(m):
+                    q[run[k]] = qs[k]
+                    reason[run[k]] = None
+                if m:
+                    prev = qs[m - 1]
+                pos += m
+                if pos == len(idx):
+                    break
+            i = idx[pos]
+            pos += 1
+            far = self.chain.beyond_reach(P[i])
+            # a point of a path gets a few fresh seeds, not every one a lone target gets: an
+            # unreachable point must not cost seconds (the previous solution, first of them, has
+            # just failed)
+            seeds = itertools.islice(self._seed_list(P[i:i + 1], D[i:i + 1], prev),
+                                     0 if prev is None else 1, _PATH_SEEDS)
+            r = (IKResult(np.zeros((0, self.chain.n)), None, far) if far
+                 else self._refine(P[i], D[i], seeds, None))
             if r.chosen is None:
                 q[i] = np.nan
                 reason[i] = r.reason

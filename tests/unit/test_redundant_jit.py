@@ -208,3 +208,53 @@ def test_warm_loads_the_compiled_kernels_a_plan_uses(cfg: Config, chain: Chain) 
     assert s.polish._jit is None and s.fixed._jit is None
     s.warm()
     assert s.polish._jit is not None and s.fixed._jit is not None
+    from daemon.kinematics import clearance_jit, redundant_jit
+
+    for kernel in (redundant_jit.solve_batch, redundant_jit.solve_chain, clearance_jit.near_points):
+        assert kernel.signatures, kernel
+
+
+def test_chained_solve_matches_one_solve_per_target_and_stops_at_the_first_miss(
+        solver: IKSolver, chain: Chain) -> None:
+    """The kernel's run along a path (each target from the last solution) equals the numpy
+    solver called target by target from the last solution, whole turns included, and stops
+    where a target cannot be reached."""
+    rng = np.random.default_rng(11)
+    q0 = chain.mid + rng.uniform(-0.2, 0.2, chain.n) * chain.range
+    path = q0 + np.linspace(0.0, 1.0, 40)[:, None] * rng.uniform(-0.15, 0.15, chain.n) * chain.range
+    T = chain.fk(chain.clip(path))
+    P, X = T[:, :3, 3].copy(), T[:, :3, 0].copy()
+    P[25] = [60.0, 0.0, 0.0]  # far out of reach
+    ik = solver.redundant
+    qa, ma = ik.solve_chain(P, X, q0)
+    ik.compiled = False
+    try:
+        qb, mb = ik.solve_chain(P, X, q0)
+    finally:
+        ik.compiled = True
+    assert ma == mb == 25
+    np.testing.assert_allclose(qa[:25], qb[:25], atol=1e-6)
+    tip, axis = chain.nozzle(qa[:25])
+    assert np.max(np.linalg.norm(tip - P[:25], axis=1)) < 1e-5
+    assert np.min(np.sum(axis * X[:25], axis=1)) > np.cos(1e-4)
+    steps = np.max(np.abs(np.diff(np.vstack([q0, qa[:25]]), axis=0)) / chain.range, axis=1)
+    assert steps.max() < 0.2  # continuous: no branch jumps from point to point
+    with pytest.raises(ValueError, match="finite"):
+        ik.solve_chain(P, X, np.full(chain.n, np.nan))
+
+
+def test_a_large_batch_split_over_threads_gives_the_same_joints(solver: IKSolver, chain: Chain,
+                                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    """A batch big enough for several threads: every target's result is the one a single call
+    gives (each target's iterations do not depend on the others)."""
+    import daemon.kinematics.redundant_ik as ri
+
+    P, X, S = _targets(chain, 1600, 5, 0.05)
+    monkeypatch.setattr(ri, "_WORKERS", 1)
+    one = solver.polish.solve(P, X, S)
+    monkeypatch.setattr(ri, "_WORKERS", 3)
+    assert len(ri._split(len(P))) == 3
+    split = solver.polish.solve(P, X, S)
+    np.testing.assert_array_equal(one.q, split.q)
+    np.testing.assert_array_equal(one.iterations, split.iterations)
+    np.testing.assert_array_equal(one.converged, split.converged)
