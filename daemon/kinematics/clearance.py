@@ -17,12 +17,12 @@ from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.ndimage import distance_transform_edt
+from scipy.ndimage import maximum_filter
 from scipy.spatial import cKDTree
 
 from daemon.kinematics.chain import F64, REVOLUTE, Chain
 
-_CELL_M = 0.15  # cell of the distance grid that answers "no rock within the bound"
+_CELL_M = 0.15  # cell of the occupancy grid that answers "no rock within the bound"
 _PARALLEL_QUERIES = 4000  # more candidate queries than this go on two threads
 _GRID_PAD_M = 1.5  # the grid reaches at least this far beyond the rock
 _LEAF = 32  # k-d tree leaf size: a bounded query that finds nothing within its bound (most that pass
@@ -49,15 +49,19 @@ class RockCloud:
 
     Most queries (the boom inside the tunnel, metres from the rock) have no rock point within the
     bound, and a KD-tree still walks deep into a tunnel-shaped shell to find that out (8–14 µs a
-    query beyond half a metre, against 2 µs near the rock). A Euclidean distance transform of the
-    occupied cells of a coarse grid answers those first: a point is at least its cell's distance
-    to the nearest occupied cell minus one cell diagonal from every rock point, so a point whose
-    cell is farther than the bound plus a diagonal is beyond the bound, exactly. ``grid``: the
-    distance grid (origin, distances) of a cloud these points are a subset of (its distances are
-    lower bounds for a subset too), instead of computing one."""
+    query beyond half a metre, against 2 µs near the rock). A coarse grid of the cells that hold
+    rock answers those first: a point within the bound of a rock point is, along every axis, less
+    than bound + one cell from it, so its cell is at most ⌊bound / cell⌋ + 1 cells from that
+    point's cell along each axis. The occupied cells dilated by that many cells (a box maximum
+    filter, separable: 20 ms for a tunnel section where a Euclidean distance transform took 110 ms
+    and held the interpreter while the geometry was being planned beside it; 8 % more cells
+    pass) mark every cell a query must look further from; the others are beyond the bound,
+    exactly. ``grid``: the occupancy grid (origin, occupied cells) of a cloud these points are a
+    subset of (a superset's cells screen a subset as well), instead of computing one.
+    """
 
     def __init__(self, points: ArrayLike, normals: ArrayLike, voxel_m: float, bound_m: float,
-                 grid: tuple[F64, F64] | None = None):
+                 grid: tuple[F64, NDArray[np.uint8]] | None = None):
         pts = np.asarray(points, dtype=float)
         nrm = np.asarray(normals, dtype=float)
         if pts.ndim != 2 or pts.shape[1:] != (3,) or nrm.shape != pts.shape or len(pts) == 0:
@@ -77,27 +81,27 @@ class RockCloud:
         # the sliding-midpoint rule builds in half the time of a median split, queries as fast
         self.tree = cKDTree(self.points, leafsize=_LEAF, balanced_tree=False)
         self.bound = float(bound_m)
-        reach = self.bound + np.sqrt(3.0) * _CELL_M
+        reach = int(np.floor(self.bound / _CELL_M)) + 1  # cells, along each axis
         if grid is None:
             # padding beyond the reach keeps the grid's border cells never near; a point outside
             # the grid is clipped into it, which only brings it nearer every rock point, so the
             # screen stays exact for any bound
-            pad = int(np.ceil(max(_GRID_PAD_M, reach) / _CELL_M)) + 1
+            pad = max(int(np.ceil(_GRID_PAD_M / _CELL_M)), reach) + 1
             origin = self.points.min(axis=0) - pad * _CELL_M
             cells = np.floor((self.points - origin) / _CELL_M).astype(np.int64)
-            empty = np.ones(cells.max(axis=0) + pad + 1, dtype=bool)
-            empty[cells[:, 0], cells[:, 1], cells[:, 2]] = False
-            grid = origin, distance_transform_edt(empty, sampling=_CELL_M).astype(np.float32)
+            occupied = np.zeros(cells.max(axis=0) + pad + 1, dtype=np.uint8)
+            occupied[cells[:, 0], cells[:, 1], cells[:, 2]] = 1
+            grid = origin, occupied
         self.grid = grid
         self.origin = np.ascontiguousarray(grid[0], dtype=float)
-        self.near = grid[1] < reach
+        self.near = maximum_filter(grid[1], size=2 * reach + 1, mode="constant", cval=0).view(bool)
         self._near_flat = self.near.ravel()
         self._strides = np.array([self.near.shape[1] * self.near.shape[2], self.near.shape[2], 1],
                                  dtype=np.int64)
         self._last = np.array(self.near.shape, dtype=np.int64) - 1
 
     def subset(self, voxel_m: float, bound_m: float) -> RockCloud:
-        """The same rock thinned to ``voxel_m`` with another search bound, sharing the distance grid."""
+        """The same rock thinned to ``voxel_m`` with another search bound, sharing the occupancy grid."""
         return RockCloud(self.points, self.normals, voxel_m, bound_m, self.grid)
 
     def offsets(self, x: F64, idx: NDArray[np.int64]) -> F64:
