@@ -20,8 +20,10 @@ from __future__ import annotations
 import itertools
 import os
 import threading
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -43,16 +45,21 @@ _WORKERS = max(1, min(4, os.cpu_count() or 1))
 
 @dataclass(frozen=True)
 class RedundantResult:
-    """Per target: q (N, n), converged (N,), pos_err (N,) m, ang_err (N,) rad, condition (N,),
-    iterations (N,), reason (N,) text or None where converged."""
+    """Per target: q (N, n), converged (N,), pos_err (N,) m, ang_err (N,) rad, iterations (N,),
+    reason (N,) text or None where converged; ``condition`` (N,) on first access (most callers
+    never ask, and it costs more than a least-motion solve)."""
 
     q: F64
     converged: NDArray[np.bool_]
     pos_err: F64
     ang_err: F64
-    condition: F64
     iterations: NDArray[np.int64]
     reason: list[str | None]
+    conditioning: Callable[[F64], F64] = field(repr=False, compare=False)
+
+    @cached_property
+    def condition(self) -> F64:
+        return np.atleast_1d(self.conditioning(self.q))
 
 
 def _split(n: int) -> list[tuple[int, int]]:
@@ -294,9 +301,9 @@ class RedundantIK:
                 done = list(_pool().map(lambda ab: rj.solve_batch(P[ab[0]:ab[1]], X[ab[0]:ab[1]],
                                                                    S[ab[0]:ab[1]], jl, links, par, jt, c, ci),
                                         parts))
-                out = tuple(np.concatenate([d[i] for d in done]) for i in range(5))
-            q, perr, aerr, iters, cond = out
-            return self._result(q, pt, perr, aerr, iters, cond)
+                out = tuple(np.concatenate([d[i] for d in done]) for i in range(4))
+            q, perr, aerr, iters = out
+            return self._result(q, pt, perr, aerr, iters)
         q = np.ascontiguousarray(seed, dtype=float).copy()
         seed_c = q.copy()
         done = np.zeros(n, dtype=bool)
@@ -323,19 +330,22 @@ class RedundantIK:
         rj.iterate(P, X, seed_c, q, done, iters, window, best, since, cfg.max_iterations, none3,
                    none3, none3, np.zeros(0), np.zeros(0, dtype=np.int64), np.zeros(0), jl, links, par,
                    jt, c, ci)
-        perr, aerr, cond = rj.finish(P, X, q, links, par, jt, c)
-        return self._result(q, pt, perr, aerr, iters, cond)
+        perr, aerr = rj.finish(P, X, q, links, par, jt, c)
+        return self._result(q, pt, perr, aerr, iters)
 
-    def _result(self, q: F64, pt: F64, perr: F64, aerr: F64, iters: NDArray[np.int64],
-                cond: F64 | None = None) -> RedundantResult:
+    def _result(self, q: F64, pt: F64, perr: F64, aerr: F64, iters: NDArray[np.int64]) -> RedundantResult:
         c = self.cfg
         converged = (perr < c.position_tol_m * 10) & (aerr < c.angle_tol_rad * 10)
-        if cond is None:
-            cond = np.atleast_1d(self.chain.conditioning(q, c.rotation_scale_m))
         reason: list[str | None] = [None] * len(q)
-        for i in np.flatnonzero(~converged):
-            reason[i] = self._why(q[i], pt[i], perr[i], aerr[i], cond[i])
-        return RedundantResult(q, converged, perr, aerr, cond, iters, reason)
+        bad = np.flatnonzero(~converged)
+        if bad.size:
+            cond = np.atleast_1d(self._conditioning(q[bad]))
+            for i, ci in zip(bad, cond, strict=True):
+                reason[i] = self._why(q[i], pt[i], perr[i], aerr[i], ci)
+        return RedundantResult(q, converged, perr, aerr, iters, reason, self._conditioning)
+
+    def _conditioning(self, q: F64) -> F64:
+        return self.chain.conditioning(q, self.cfg.rotation_scale_m)
 
     def _why(self, q: F64, target: F64, perr: float, aerr: float, cond: float) -> str:
         ch = self.chain

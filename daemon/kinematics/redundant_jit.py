@@ -322,35 +322,27 @@ def iterate(P: F64, X: F64, seed: F64, q: F64, done: B1, iters: I64, window_err:
 
 
 @numba.njit(cache=True)
-def finish(P: F64, X: F64, q: F64, links: I64, par: F64, jt: F64, c: F64) -> tuple[F64, F64, F64]:
-    """Position and angle errors (N,) of the postures q (N, n), and their conditioning as
-    Chain.conditioning: σmin/σmax of the task Jacobian times the ranges, from the eigenvalues of
-    its 5×5 Gram matrix."""
+def finish(P: F64, X: F64, q: F64, links: I64, par: F64, jt: F64, c: F64) -> tuple[F64, F64]:
+    """Position and angle errors (N,) of the postures q (N, n). (The conditioning is left to
+    Chain.conditioning, where it is asked for: an eigen-decomposition per target cost more than
+    the iterations of a least-motion batch.)"""
     N, n = q.shape
-    perr, aerr, cond = np.empty(N), np.empty(N), np.empty(N)
-    Ju, e, A = np.empty((5, n)), np.empty(5), np.empty((5, 5))
+    perr, aerr = np.empty(N), np.empty(N)
+    Ju, e = np.empty((5, n)), np.empty(5)
     Z, Og = np.empty((n, 3)), np.empty((n, 3))
     Ol = np.empty((links.shape[0] + 1, 3))
     R, t = np.empty((3, 3)), np.empty(3)
     for k in range(N):
         perr[k], aerr[k] = _task(q[k], P[k], X[k], links, par, jt, c[C_ROT], Ju, e, Z, Og, R, t, Ol)
-        for r in range(5):
-            for s in range(5):
-                acc = 0.0
-                for j in range(n):
-                    acc += Ju[r, j] * Ju[s, j] / (jt[J_MOB, j] * jt[J_MOB, j])
-                A[r, s] = acc
-        lam = np.linalg.eigvalsh(A)
-        cond[k] = math.sqrt(max(lam[0], 0.0) / max(lam[4], 1e-300))
-    return perr, aerr, cond
+    return perr, aerr
 
 
 @numba.njit(cache=True, nogil=True)
 def solve_batch(P: F64, X: F64, seeds: F64, jl: I64, links: I64, par: F64, jt: F64, c: F64,
-                ci: I64) -> tuple[F64, F64, F64, I64, F64]:
+                ci: I64) -> tuple[F64, F64, F64, I64]:
     """The whole solve without the clearance goal in one call (a call into the kernel costs
     ~10 µs, the point-by-point path solver makes hundreds): seeds (N, n) clipped to the limits
-    here; returns q, position and angle errors, iterations and conditioning. It runs without
+    here; returns q, position and angle errors and iterations. It runs without
     the GIL, so that a large batch can be split over threads."""
     N, n = seeds.shape
     q = np.empty((N, n))
@@ -366,8 +358,8 @@ def solve_batch(P: F64, X: F64, seeds: F64, jl: I64, links: I64, par: F64, jt: F
     none3 = np.zeros((N, 0, 3))
     iterate(P, X, seed, q, done, iters, window, best, since, ci[I_MAX_IT], none3, none3, none3,
             np.zeros(0), np.zeros(0, dtype=np.int64), np.zeros(0), jl, links, par, jt, c, ci)
-    perr, aerr, cond = finish(P, X, q, links, par, jt, c)
-    return q, perr, aerr, iters, cond
+    perr, aerr = finish(P, X, q, links, par, jt, c)
+    return q, perr, aerr, iters
 
 
 @numba.njit(cache=True, nogil=True)
@@ -394,7 +386,7 @@ def solve_chain(P: F64, X: F64, start: F64, jl: I64, links: I64, par: F64, jt: F
         iterate(P[k:k + 1], X[k:k + 1], one_seed, one_q, done, iters, window, best, since,
                 ci[I_MAX_IT], none3, none3, none3, np.zeros(0), np.zeros(0, dtype=np.int64),
                 np.zeros(0), jl, links, par, jt, c, ci)
-        perr, aerr, _ = finish(P[k:k + 1], X[k:k + 1], one_q, links, par, jt, c)
+        perr, aerr = finish(P[k:k + 1], X[k:k + 1], one_q, links, par, jt, c)
         if not (perr[0] < c[C_PTOL] * 10 and aerr[0] < c[C_ATOL] * 10):
             return out, k
         for j in range(n):
