@@ -26,13 +26,13 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
 from daemon.kinematics.geometry import unit
 from daemon.planning.settings import DepositionConfig, PathConfig
 from daemon.planning.surface import F64
 
 _FWHM = 2.0 * np.sqrt(2.0 * np.log(2.0))
+_PARALLEL_CELLS = 2000  # fewer cells than this per thread are laid on one
 
 
 def flow_m3_s(cfg: DepositionConfig) -> float:
@@ -41,7 +41,13 @@ def flow_m3_s(cfg: DepositionConfig) -> float:
 
 def footprint_sigma(cfg: DepositionConfig, standoff: F64 | float) -> F64:
     """σ (m) of the flux on a plane ⟂ the axis at distance ``standoff``."""
-    return cfg.exit_sigma_m + np.maximum(standoff, 0.0) * np.tan(np.radians(cfg.spread_half_angle_deg))
+    return sigma_at(cfg.exit_sigma_m, float(np.tan(np.radians(cfg.spread_half_angle_deg))), standoff)
+
+
+def sigma_at(exit_sigma_m: float, tan_spread: float, standoff: F64 | float) -> F64:
+    """footprint_sigma's formula on plain numbers (arrays or scalars; the compiled deposition
+    kernel runs this same function)."""
+    return exit_sigma_m + np.maximum(standoff, 0.0) * tan_spread
 
 
 def jet_diameter(cfg: DepositionConfig, standoff: float) -> float:
@@ -71,10 +77,17 @@ def arc_spacing(path: PathConfig, dep: DepositionConfig) -> float:
 
 def retained(cfg: DepositionConfig, normals: F64, cos_inc: F64 | float = 1.0) -> F64:
     """Share of the concrete that stays (1 − rebound) on surfaces with inward normals (…, 3)."""
-    overhead = np.clip(-normals[..., 2], 0.0, 1.0)
-    r = (cfg.rebound_wall + (cfg.rebound_overhead - cfg.rebound_wall) * overhead
-         + cfg.rebound_incidence * (1.0 - np.asarray(cos_inc)))
-    return 1.0 - np.clip(r, 0.0, cfg.rebound_max)
+    return kept_share(cfg.rebound_wall, cfg.rebound_overhead, cfg.rebound_incidence, cfg.rebound_max,
+                      -normals[..., 2], np.asarray(cos_inc))
+
+
+def kept_share(wall: float, overhead: float, incidence: float, most: float, down: F64 | float,
+               cos_inc: F64 | float) -> F64:
+    """retained's formula on plain numbers: ``down`` the downward component of the inward normal
+    (the compiled deposition kernel runs this same function)."""
+    over = np.minimum(np.maximum(down, 0.0), 1.0)
+    r = wall + (overhead - wall) * over + incidence * (1.0 - cos_inc)
+    return 1.0 - np.minimum(np.maximum(r, 0.0), most)
 
 
 @dataclass(frozen=True)
@@ -133,45 +146,29 @@ def sample_path(positions: F64, directions: F64, dt: F64, spraying: NDArray[np.b
 def deposit(samples: Samples, cells: F64, normals: F64, cfg: DepositionConfig,
             standoff: float) -> F64:
     """Thickness (m) laid on surface cells (C, 3) with inward normals (C, 3) by the samples.
-    Only pairs within ``cutoff_sigma`` footprint σ of a sample's nominal aim point are summed."""
+    Only pairs within ``cutoff_sigma`` footprint σ of a sample's nominal aim point are summed
+    (all of them: no other pair lays anything)."""
     if len(samples.volume) == 0 or len(cells) == 0:
         return np.zeros(len(cells))
+    # compiled (deposition_jit.py), imported on first use: numba takes ~0.5 s to import
+    from daemon.planning.deposition_jit import lay
+
     sigma_max = float(footprint_sigma(cfg, 1.5 * standoff))
-    aims = cKDTree(samples.positions + standoff * samples.directions)
     radius = cfg.cutoff_sigma * sigma_max
+    aims = np.ascontiguousarray(samples.positions + standoff * samples.directions)
+    pos, dirs = np.ascontiguousarray(samples.positions), np.ascontiguousarray(samples.directions)
+    vol = np.ascontiguousarray(samples.volume, dtype=float)
+    c, n = np.ascontiguousarray(cells, dtype=float), np.ascontiguousarray(normals, dtype=float)
+    par = np.array([cfg.exit_sigma_m, np.tan(np.radians(cfg.spread_half_angle_deg)), cfg.cutoff_sigma,
+                    1.0 - np.exp(-0.5 * cfg.cutoff_sigma ** 2), cfg.rebound_wall, cfg.rebound_overhead,
+                    cfg.rebound_incidence, cfg.rebound_max])
 
     def part(sel: slice) -> F64:
-        return _deposit_on(samples, aims, cells[sel], normals[sel], cfg, radius)
+        return lay(aims, pos, dirs, vol, c[sel], n[sel], par, radius)
 
-    # the cells in two halves on two threads: the pair search and numpy release the GIL
+    # the cells in two halves on two threads: the kernel releases the GIL
     half = (len(cells) + 1) // 2
+    if half < _PARALLEL_CELLS:
+        return part(slice(None))
     with ThreadPoolExecutor(max_workers=2) as pool:
         return np.concatenate(list(pool.map(part, [slice(0, half), slice(half, None)])))
-
-
-def _deposit_on(samples: Samples, aims: cKDTree, cells: F64, normals: F64,
-                cfg: DepositionConfig, radius: float) -> F64:
-    """:func:`deposit` on some cells, the samples' aim points in a tree."""
-    if len(cells) == 0:
-        return np.zeros(0)
-    pairs = aims.sparse_distance_matrix(cKDTree(cells), radius, output_type="ndarray")
-    i, j = pairs["i"], pairs["j"]
-    # per component on 1-D gathers (not (K, 3) temporaries): the pairs run to about a million
-    p, d, c = samples.positions.T, samples.directions.T, np.asarray(cells, dtype=float).T
-    v = [c[k][j] - p[k][i] for k in range(3)]
-    h = v[0] * d[0][i] + v[1] * d[1][i] + v[2] * d[2][i]
-    dist2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
-    rho2 = np.maximum(dist2 - h * h, 0.0)
-    sigma = footprint_sigma(cfg, h)
-    # about half the pairs lie outside the cut-off of their own σ: they lay nothing
-    inside = np.flatnonzero((h > 0) & (rho2 < (cfg.cutoff_sigma * sigma) ** 2))
-    i, j, rho2, sigma, dist2 = i[inside], j[inside], rho2[inside], sigma[inside], dist2[inside]
-    v = [x[inside] for x in v]
-    n = [np.asarray(normals[:, k], dtype=float)[j] for k in range(3)]
-    inv = 1.0 / np.sqrt(np.maximum(dist2, 1e-12))
-    cos_inc = np.clip(-(v[0] * n[0] + v[1] * n[1] + v[2] * n[2]) * inv, 0.0, 1.0)
-    cos_proj = np.clip(-(d[0][i] * n[0] + d[1][i] * n[1] + d[2][i] * n[2]), 0.0, 1.0)
-    kept = 1.0 - np.exp(-0.5 * cfg.cutoff_sigma ** 2)
-    dens = np.exp(-0.5 * rho2 / sigma ** 2) / (2 * np.pi * sigma ** 2 * kept)
-    w = samples.volume[i] * dens * cos_proj * retained(cfg, normals[j], cos_inc)
-    return np.bincount(j, weights=w, minlength=len(cells)).astype(np.float64)

@@ -26,6 +26,7 @@ from scipy.ndimage import maximum_filter
 from daemon.kinematics.chain import Chain
 from daemon.kinematics.solve import IKSolver
 from daemon.planning.deposition import (
+    Samples,
     Schedule,
     arc_spacing,
     deposit,
@@ -35,7 +36,7 @@ from daemon.planning.deposition import (
     schedule,
 )
 from daemon.planning.path import SprayPath, plan_path
-from daemon.planning.settings import SprayConfig
+from daemon.planning.settings import DepositionConfig, SprayConfig
 from daemon.planning.slicing import arc_stations, spray_points
 from daemon.planning.surface import (
     F64,
@@ -300,6 +301,15 @@ def lay_layer(geo: Geometry, sched: Schedule, q: F64, reachable: NDArray[np.bool
                         cfg.target.tolerance_mm, dep.covered_fraction, geo.region.length)
     step("deposition")
     return timing, predicted, stats
+
+
+def warm_planner(solver: IKSolver, dep: DepositionConfig) -> None:
+    """Load the planner's compiled kernels now (the IK's, see IKSolver.warm, and the
+    deposition's): their first use in a process loads them from numba's cache or, after an
+    install, compiles them (seconds), which a plan should not pay."""
+    solver.warm()
+    one = Samples(np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]]), np.ones(1))
+    deposit(one, np.array([[0.0, 0.0, 1.0]]), np.array([[0.0, 0.0, -1.0]]), dep, 1.0)
 
 
 def plan_spray(surface: TargetSurface, solver: IKSolver, cfg: SprayConfig,

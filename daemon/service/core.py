@@ -33,6 +33,7 @@ from daemon.config import Config, format_validation_error
 from daemon.kinematics.chain import F64, Chain
 from daemon.kinematics.solve import IKSolver
 from daemon.perception.pipeline import PART_LINING, ScanResult
+from daemon.planning.plan import warm_planner
 from daemon.planning.settings import SprayConfig, TargetConfig
 from daemon.service.events import Event, EventLog, Level
 from daemon.service.faults import AckRefused, Fault, FaultLatch
@@ -151,16 +152,17 @@ class Service:
         self.events.subscribe(keep)
         self.reports = await self._in_io(store.recent_reports, 50)
         restored = await self._in_io(store.load_latch)
-        # the planner's compiled IK kernel is loaded before the control loop runs: loading (or,
-        # after an install, compiling) it holds the interpreter for up to seconds
+        # the planner's compiled kernels (IK, deposition) are loaded before the control loop runs:
+        # loading them (or, after an install, compiling) holds the interpreter for up to seconds
         t0 = time.monotonic()
         try:
-            await asyncio.to_thread(IKSolver(self.chain, self.cfg.machine.ik).warm)
-            self.events.add("info", "state", f"planner's compiled IK kernels ready in "
+            await asyncio.to_thread(warm_planner, IKSolver(self.chain, self.cfg.machine.ik),
+                                    self.cfg.spray.deposition)
+            self.events.add("info", "state", f"planner's compiled IK and deposition kernels ready in "
                             f"{time.monotonic() - t0:.1f} s (compiled on the first start after an "
                             "install, then loaded from their cache)")
         except Exception as exc:  # the planner loads them on first use instead
-            self.events.add("warning", "state", f"planner's compiled IK kernels not loaded at start-up "
+            self.events.add("warning", "state", f"planner's compiled kernels not loaded at start-up "
                             f"({type(exc).__name__}: {exc}); the first plan will load them")
         with self.lock:
             self.hw.configure()

@@ -33,7 +33,7 @@ from daemon.perception.frame import pose_of, transform
 from daemon.perception.pipeline import process_scan
 from daemon.perception.scans import perceive
 from daemon.planning.deposition import footprint_sigma
-from daemon.planning.plan import Plan, lay_layer, plan_geometry, plan_schedule, plan_spray
+from daemon.planning.plan import Plan, lay_layer, plan_geometry, plan_schedule, plan_spray, warm_planner
 from daemon.planning.settings import SprayConfig
 from daemon.planning.sources import TruthFrame, surface_from_scan, surface_from_truth
 from daemon.planning.surface import TargetSurface, lining_angle
@@ -186,12 +186,12 @@ def main() -> None:
     # 1. the true rock, sampled every 3.1 cm (the paper's voxel), from behind the boom: the
     # clearance check must see the crown the links pass under, not only the section
     surf = surface_from_truth(truth, (_BEHIND_M, s_hi), 0.031)
-    # the compiled IK kernel is loaded (or compiled, with an empty cache) on its first use in a
+    # the compiled kernels are loaded (or compiled, with an empty cache) on their first use in a
     # process: the daemon does that at start-up, so it is timed apart from planning
     t0 = time.perf_counter()
-    solver.polish.solve(np.array([[9.0, 0.0, 5.0]]), np.array([[0.0, 0.0, 1.0]]), chain.mid[None])
-    print(f"compiled IK kernel ready in {time.perf_counter() - t0:.2f} s (first use in this process; "
-          f"not in the planning times below)")
+    warm_planner(solver, sc.deposition)
+    print(f"compiled IK and deposition kernels ready in {time.perf_counter() - t0:.2f} s (first use "
+          f"in this process, as the daemon does at start-up; not in the planning times below)")
     timer = Timer()
     plan = plan_spray(surf, solver, sc, on_step=timer)
     ref = report_plan("true rock (3.1 cm samples)", plan, world, chain, normals, timer, False, tol)

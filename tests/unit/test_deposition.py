@@ -9,6 +9,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from daemon.config import Config
+from daemon.kinematics.chain import Chain
+from daemon.kinematics.solve import IKSolver
 from daemon.planning.deposition import (
     Samples,
     arc_spacing,
@@ -121,3 +123,45 @@ def test_sampling_a_path_keeps_its_volume_and_skips_dry_segments(cfg: Config) ->
     s = sample_path(pos, dirs, dt, spraying, dep)
     assert s.volume.sum() == pytest.approx(flow_m3_s(dep) * 2.2)
     assert s.positions[:, 0].max() < 0.6
+
+
+def test_the_compiled_kernel_sums_every_pair_within_the_cut_off(cfg: Config) -> None:
+    """Samples scattered over a curved patch and cells on and off it (beyond the samples' reach
+    too): each cell's thickness is the formula summed over all sample pairs by brute force."""
+    dep = cfg.spray.deposition
+    rng = np.random.default_rng(4)
+    pos = rng.uniform([-1.0, -1.0, 0.8], [1.0, 1.0, 1.3], (300, 3))
+    dirs = pos * 0.0 + [0.0, 0.0, -1.0] + rng.normal(0.0, 0.2, (300, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    s = Samples(pos, dirs, rng.uniform(1e-5, 3e-5, 300))
+    xy = rng.uniform(-2.5, 2.5, (400, 2))
+    cells = np.column_stack([xy, 0.05 * xy[:, 0] ** 2 + rng.normal(0.0, 0.02, 400)])
+    normals = np.tile([0.0, 0.0, 1.0], (400, 1)) + rng.normal(0.0, 0.1, (400, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    got = deposit(s, cells, normals, dep, 1.0)
+    # brute force over all 300 × 400 pairs
+    radius = dep.cutoff_sigma * float(footprint_sigma(dep, 1.5))
+    v = cells[None, :, :] - pos[:, None, :]
+    h = np.einsum("ijk,ik->ij", v, dirs)
+    dist2 = np.sum(v * v, axis=2)
+    rho2 = np.maximum(dist2 - h * h, 0.0)
+    sigma = footprint_sigma(dep, h)
+    aim = pos + dirs
+    near = np.linalg.norm(aim[:, None, :] - cells[None, :, :], axis=2) <= radius
+    use = near & (h > 0) & (rho2 < (dep.cutoff_sigma * sigma) ** 2)
+    cos_inc = np.clip(-np.einsum("ijk,jk->ij", v, normals) / np.sqrt(dist2), 0.0, 1.0)
+    cos_proj = np.clip(-dirs @ normals.T, 0.0, 1.0)
+    kept = 1.0 - np.exp(-0.5 * dep.cutoff_sigma ** 2)
+    dens = np.exp(-0.5 * rho2 / sigma ** 2) / (2 * np.pi * sigma ** 2 * kept)
+    w = s.volume[:, None] * dens * cos_proj * retained(dep, np.broadcast_to(normals, v.shape), cos_inc)
+    ref = np.sum(np.where(use, w, 0.0), axis=0)
+    assert np.count_nonzero(ref) > 50 and np.count_nonzero(ref == 0) > 50
+    np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-18)
+
+
+def test_warm_planner_loads_the_deposition_kernel(cfg: Config, chain: Chain) -> None:
+    from daemon.planning import deposition_jit
+    from daemon.planning.plan import warm_planner
+
+    warm_planner(IKSolver(chain, cfg.machine.ik), cfg.spray.deposition)
+    assert deposition_jit.lay.signatures
