@@ -348,15 +348,26 @@ class FixedJointIK:
     def solve_axis(self, position: ArrayLike, direction: ArrayLike, rolls: ArrayLike,
                    verify: bool = True) -> FixedSolutions:
         """Branches for tip positions and spray axes (N, 3) at each of R rolls: q (N, R·8, n)."""
-        p = np.atleast_2d(np.asarray(position, dtype=float))
-        d = np.atleast_2d(np.asarray(direction, dtype=float))
-        rl = np.atleast_1d(np.asarray(rolls, dtype=float))
-        n, m = p.shape[0], rl.shape[0]
-        T = matrix_from_axis_roll(np.repeat(p, m, axis=0), np.repeat(d, m, axis=0), np.tile(rl, n))
+        T, n, m = axis_poses(position, direction, rolls)
+        return self.solve_axis_poses(T, n, m, verify)
+
+    def solve_axis_poses(self, T: F64, n: int, m: int, verify: bool = True) -> FixedSolutions:
+        """:meth:`solve_axis` on the poses :func:`axis_poses` made (n targets × m rolls), so that
+        several frozen settings can solve the same targets without making the poses again."""
         sol = self.solve(T, verify=verify)
         k = m * N_BRANCHES
         return FixedSolutions(
             sol.q.reshape(n, k, -1), sol.exists.reshape(n, k), sol.ok.reshape(n, k),
             sol.in_limits.reshape(n, k), sol.pos_err.reshape(n, k), sol.ang_err.reshape(n, k),
             np.asarray(sol.degenerate.reshape(n, m).any(axis=1)))
+
+
+def axis_poses(position: ArrayLike, direction: ArrayLike, rolls: ArrayLike) -> tuple[F64, int, int]:
+    """Nozzle poses (n·m, 4, 4) for tip positions and spray axes (n, 3) at each of m rolls, with
+    n and m."""
+    p = np.atleast_2d(np.asarray(position, dtype=float))
+    d = np.atleast_2d(np.asarray(direction, dtype=float))
+    rl = np.atleast_1d(np.asarray(rolls, dtype=float))
+    n, m = p.shape[0], rl.shape[0]
+    return matrix_from_axis_roll(np.repeat(p, m, axis=0), np.repeat(d, m, axis=0), np.tile(rl, n)), n, m
 

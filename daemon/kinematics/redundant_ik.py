@@ -293,15 +293,16 @@ class RedundantIK:
         P, X = np.ascontiguousarray(pt), np.ascontiguousarray(xt)
         jl = self._joint_link
         if clearance is None or cfg.null_gain <= 0:
-            S = np.ascontiguousarray(seed, dtype=float)
+            Q0 = np.ascontiguousarray(seed, dtype=float)
             parts = _split(n)
             if len(parts) == 1:
-                out = rj.solve_batch(P, X, S, jl, links, par, jt, c, ci)
+                out = rj.solve_batch(P, X, Q0, jl, links, par, jt, c, ci)
             else:  # the kernel releases the GIL: a large batch is solved on several threads
-                done = list(_pool().map(lambda ab: rj.solve_batch(P[ab[0]:ab[1]], X[ab[0]:ab[1]],
-                                                                   S[ab[0]:ab[1]], jl, links, par, jt, c, ci),
-                                        parts))
-                out = tuple(np.concatenate([d[i] for d in done]) for i in range(4))
+                pieces = list(_pool().map(lambda ab: rj.solve_batch(P[ab[0]:ab[1]], X[ab[0]:ab[1]],
+                                                                    Q0[ab[0]:ab[1]], jl, links, par, jt, c,
+                                                                    ci),
+                                          parts))
+                out = tuple(np.concatenate([d[i] for d in pieces]) for i in range(4))
             q, perr, aerr, iters = out
             return self._result(q, pt, perr, aerr, iters)
         q = np.ascontiguousarray(seed, dtype=float).copy()
@@ -339,12 +340,13 @@ class RedundantIK:
         reason: list[str | None] = [None] * len(q)
         bad = np.flatnonzero(~converged)
         if bad.size:
-            cond = np.atleast_1d(self._conditioning(q[bad]))
+            cond = np.atleast_1d(self.conditioning(q[bad]))
             for i, ci in zip(bad, cond, strict=True):
                 reason[i] = self._why(q[i], pt[i], perr[i], aerr[i], ci)
-        return RedundantResult(q, converged, perr, aerr, iters, reason, self._conditioning)
+        return RedundantResult(q, converged, perr, aerr, iters, reason, self.conditioning)
 
-    def _conditioning(self, q: F64) -> F64:
+    def conditioning(self, q: F64) -> F64:
+        """Chain.conditioning with this solver's rotation scale."""
         return self.chain.conditioning(q, self.cfg.rotation_scale_m)
 
     def _why(self, q: F64, target: F64, perr: float, aerr: float, cond: float) -> str:

@@ -13,8 +13,9 @@ Unreachable targets come back with ``chosen = None`` and a reason; never a silen
 from __future__ import annotations
 
 import itertools
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Literal
 
 import numpy as np
@@ -22,7 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from daemon.kinematics.chain import F64, Chain
 from daemon.kinematics.clearance import Clearance, warm_screen
-from daemon.kinematics.fixed_ik import FixedJointIK, FixedSolutions
+from daemon.kinematics.fixed_ik import FixedJointIK, FixedSolutions, axis_poses
 from daemon.kinematics.geometry import unit, wrap_angle
 from daemon.kinematics.redundant_ik import RedundantIK
 from daemon.kinematics.selection import choose, nearest_equivalent
@@ -56,14 +57,21 @@ class IKResult:
 @dataclass
 class PathResult:
     """Joint trajectory for a path: q (N, n), NaN rows where unreachable; reachable (N,);
-    reason per point (None where reachable); condition (N,); largest joint step between
-    neighbouring reachable points, per joint (n,)."""
+    reason per point (None where reachable); largest joint step between neighbouring reachable
+    points, per joint (n,); ``condition`` (N,, NaN where unreachable) on first access."""
 
     q: F64
     reachable: NDArray[np.bool_]
     reason: list[str | None]
-    condition: F64
-    max_step: F64 = field(default_factory=lambda: np.zeros(0))
+    max_step: F64
+    conditioning: Callable[[F64], F64] = field(repr=False, compare=False)
+
+    @cached_property
+    def condition(self) -> F64:
+        cond = np.full(len(self.q), np.nan)
+        if self.reachable.any():
+            cond[self.reachable] = self.conditioning(self.q[self.reachable])
+        return cond
 
 
 class IKSolver:
@@ -172,8 +180,11 @@ class IKSolver:
         if seed is not None:
             yield np.asarray(seed, dtype=float)
         ref = self.chain.mid if seed is None else np.asarray(seed, dtype=float)
+        poses = None
         for seeder in self._seeders:
-            sol = seeder.solve_axis(p, d, self.rolls[::2])
+            if poses is None:  # the same poses for every frozen setting
+                poses = axis_poses(p, d, self.rolls[::2])
+            sol = seeder.solve_axis_poses(*poses)
             idx, moved = choose(self.chain, self.cfg.selection, sol.q[0], sol.in_limits[0], ref)
             if idx is not None:
                 yield moved[idx]
@@ -206,19 +217,15 @@ class IKSolver:
         again in order from its neighbour. Points that cannot be reached keep NaN joints and a
         reason."""
         P, D = _checked_path(positions, directions)
-        n = P.shape[0]
         start = None if seed is None else np.asarray(seed, dtype=float)
         if mode == "fixed":
             q, reason = self._fixed_path(P, D, start)
         else:
             q, reason = self._redundant_path(P, D, start, clearance)
         ok = ~np.isnan(q[:, 0])
-        cond = np.full(n, np.nan)
-        if ok.any():
-            cond[ok] = self.chain.conditioning(q[ok], self.cfg.redundant.rotation_scale_m)
         good = q[ok]
         step = np.max(np.abs(np.diff(good, axis=0)), axis=0) if len(good) > 1 else np.zeros(self.chain.n)
-        return PathResult(q, ok, reason, cond, step)
+        return PathResult(q, ok, reason, step, self.redundant.conditioning)
 
     def _fixed_path(self, P: F64, D: F64, prev: F64 | None) -> tuple[F64, list[str | None]]:
         n = P.shape[0]

@@ -155,7 +155,9 @@ def test_property_round_trip_any_frozen_values(chain: Chain, frac: list[float], 
     sol = FixedJointIK(chain, {"swing": swing, "tele2": tele2}).solve(chain.fk(q))
     assume(not sol.degenerate[0])  # singular poses have no finite branch set (tested below)
     assert (sol.ok == sol.exists).all()
-    assert np.min(np.where(sol.ok[0], _same(sol.q[0], q[None], chain), np.inf)) < 1e-7
+    # 1e-6: where the pose is insensitive to a joint (found: lift at 0.875 of its half-range,
+    # conditioning 0.04), a branch that meets the pose to 4e-15 differs from q by 1e-7 in tele1
+    assert np.min(np.where(sol.ok[0], _same(sol.q[0], q[None], chain), np.inf)) < 1e-6
 
 
 @pytest.mark.parametrize("frozen", [(0.0, 0.0), (0.4, 1.5)])
