@@ -185,7 +185,7 @@ def _surface_hit(aim: F64, n: F64, s: F64, th: F64, grid: SurfaceGrid, local: Lo
     """Where the axes through ``aim`` along ``n`` meet the rock: the local surface, unless no
     cloud point is near the axis (a shadow) or it lies more than ``protrusion_m`` inside the
     envelope (an arch flange, an object): there the envelope."""
-    hit, lateral = local.probe(aim, n)
+    hit, lateral = local.probe(aim, n, cfg.range_min_points, cfg.range_outlier_m)
     frame = grid.frame
     env_r = grid.smooth_radius_at(s, th)
     _, _, r_hit = frame.coords(hit)

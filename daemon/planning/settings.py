@@ -57,6 +57,13 @@ class PathConfig(StrictModel):
                                  "estimate that sets the stand-off along the axis")
     range_neighbours: int = Field(24, ge=3, le=256, description="cloud points that take part in "
                                   "the local surface estimate")
+    range_min_points: int = Field(4, ge=0, le=256, description="where the cloud is sparse, "
+                                  "the local surface estimate's σ grows until this many points "
+                                  "lie within it (at most range_neighbours; 0: a fixed σ)")
+    range_outlier_m: float = Field(0.045, ge=0.0, le=1.0, description="points farther than "
+                                   "this along the axis from the local surface estimate weigh "
+                                   "nothing in it (Tukey's biweight: wire mesh, stray returns); "
+                                   "about 3× the cloud's range noise; 0: a plain weighted mean")
     protrusion_m: float = Field(0.1, gt=0.0, le=2.0, description="a surface this far inside "
                                 "the envelope (an arch flange, an object) does not set the "
                                 "stand-off: the rock behind it does")

@@ -13,7 +13,8 @@
   cell the median of its rock points (steel left out), smoothed by normalised convolution
   lightly (σ ``range_sigma_m``: the surface as it is), and as an envelope that also leaves out
   unlabelled protrusions narrower than the footprint, fitted over the footprint by local planes
-  (σ ``normal_sigma_m``: their normals are the spray axes). Cells without points stay empty;
+  (σ ``normal_sigma_m``, every cell with rock weighing alike: their normals are the spray
+  axes). Cells without points stay empty;
   cells where only steel was seen take the envelope (the rock behind the arch).
 """
 
@@ -185,7 +186,8 @@ def target_region(surface: TargetSurface, start_ahead_m: float, length_m: float,
 class LocalSurface:
     """Where a line along the surface normal meets the cloud: the Gaussian-weighted (σ ``sigma``,
     by distance from the line) mean offset along the line of the ``k`` nearest points, from the
-    line's origin and then once more from that first estimate."""
+    line's origin and then once more from that first estimate. :meth:`probe` can widen σ where
+    the cloud is sparse and down-weight outliers along the line (see there)."""
 
     def __init__(self, points: F64, sigma: float, k: int = 24):
         self.points = points
@@ -199,20 +201,41 @@ class LocalSurface:
         """Surface points (M, 3) on the lines origin + t·direction (unit directions)."""
         return self.probe(origin, direction)[0]
 
-    def probe(self, origin: F64, direction: F64) -> tuple[F64, F64]:
+    def probe(self, origin: F64, direction: F64, min_points: int = 0,
+              outlier_m: float = 0.0) -> tuple[F64, F64]:
         """Surface points on the lines and the distance of the nearest cloud point from each
-        line (large where the cloud has no points near the line)."""
+        line (large where the cloud has no points near the line).
+
+        ``min_points``: σ grows, line by line, to the distance from the line of its
+        ``min_points``-th nearest neighbour where that is larger: where the cloud is sparse a
+        fixed σ leaves the estimate to the one or two nearest points and their range noise.
+        ``outlier_m`` (> 0): the last estimate is refined by Tukey's biweight on the offsets along the
+        line (points this far from the estimate weigh nothing): returns a few centimetres in
+        front of the rock (wire mesh, a bolt plate, stray returns) no longer pull it inwards."""
         x = np.asarray(origin, dtype=float)
         lateral = np.zeros(len(x))
-        for _ in range(2):
+        m = min(int(min_points), self.k)
+        for last in (False, True):
             # two threads: the searches are most of the planner's path step
             dist, idx = self.tree.query(x, k=self.k, workers=2)
             idx = idx.reshape(len(x), -1)
             along = sum((col[idx] - x[:, k, None]) * direction[:, k, None]
                         for k, col in enumerate(self.columns))
             lateral2 = np.maximum(dist.reshape(len(x), -1) ** 2 - along ** 2, 0.0)
-            w = np.exp(-0.5 * lateral2 / self.sigma ** 2) + 1e-12
-            x = x + (np.sum(w * along, axis=1) / np.sum(w, axis=1))[:, None] * direction
+            sigma2 = np.full((len(x), 1), self.sigma ** 2)
+            if m > 0:
+                sigma2 = np.maximum(sigma2, np.partition(lateral2, m - 1, axis=1)[:, m - 1:m])
+            w = np.exp(-0.5 * lateral2 / sigma2) + 1e-12
+            est = np.sum(w * along, axis=1) / np.sum(w, axis=1)
+            if last and outlier_m > 0:
+                for _ in range(3):
+                    u2 = ((along - est[:, None]) / outlier_m) ** 2
+                    wr = w * np.maximum(1.0 - u2, 0.0) ** 2
+                    total = np.sum(wr, axis=1)
+                    # all neighbours beyond the cut: the plain mean stands
+                    est = np.where(total > 1e-9, np.sum(wr * along, axis=1)
+                                   / np.maximum(total, 1e-300), est)
+            x = x + est[:, None] * direction
             lateral = np.sqrt(lateral2.min(axis=1))
         return x, lateral
 
@@ -384,13 +407,19 @@ def build_grid(surface: TargetSurface, s_range: tuple[float, float], cell_m: flo
     filled = np.where(count > 0, r_cell, np.where(np.isfinite(filled), filled, r_ref))
     size = 2 * int(np.ceil(2.0 * normal_sigma_m / cell_m)) + 1
     outer = percentile_filter(filled, 75.0, size=(size, 1), mode="nearest")
-    rock = count * (r_cell >= outer - protrusion_m)
+    # cells weigh by the area they cover, not by their points: the footprint's normal is an area
+    # average, and a scan samples the rock unevenly (densely where it looks at it square on,
+    # near the sensor): weighted by points, a dense patch on one side of the footprint tilts its
+    # plane (measured on a 400 k-ray sim scan: axis within 2° of the true footprint normal
+    # 68.6 -> 71.2 %, on two merged scans 90.9 -> 94.3 %; the true rock's unchanged)
+    rock = ((count > 0) & (r_cell >= outer - protrusion_m)).astype(float)
     r_norm, g_s, g_a, w_norm = _local_plane(r_cell, rock, normal_sigma_m / cell_m)
     # the surface is known where data are near: a tenth of the typical cell's weight (for the
-    # footprint-wide field, a fiftieth: it bridges shadows up to about a footprint wide)
+    # footprint-wide field, a fiftieth of the footprint covered: it bridges shadows up to about a
+    # footprint wide)
     typical = float(np.median(count[count > 0]))
     r_range = np.where(w_range >= 0.1 * typical, r_range, np.nan)
-    r_norm = np.where(w_norm >= 0.02 * typical, r_norm, np.nan)
+    r_norm = np.where(w_norm >= 0.02, r_norm, np.nan)
     # behind steel the rock is where its envelope bridges it: the layer there is laid on the rock
     # with the arch embedded in it
     r_range = np.where(np.isfinite(r_range) | (on_steel == 0), r_range, r_norm)
