@@ -57,6 +57,22 @@ class Timer:
         self.last = now
 
 
+def timed_plan(surface: TargetSurface, solver: IKSolver, cfg: SprayConfig, seed: np.ndarray | None = None,
+               runs: int = 3) -> tuple[Plan, Timer, list[float]]:
+    """The same plan made ``runs`` times (the machine is a shared VM whose speed varies by tens
+    of per cent from minute to minute): the plan, the stage times of the fastest run, and every
+    run's total."""
+    plan, best, totals = None, None, []
+    for _ in range(runs):
+        timer = Timer()
+        plan = plan_spray(surface, solver, cfg, seed=seed, on_step=timer)
+        totals.append(sum(timer.t.values()))
+        if best is None or totals[-1] <= min(totals):
+            best = timer
+    assert plan is not None and best is not None
+    return plan, best, totals
+
+
 _BEHIND_M = -1.0  # where the true rock handed to the planner starts (m from the boom)
 # the second scan's pose: the first's ([sim.lidar] joints) lifted a little, both telescopes run out
 _SECOND_SCAN = (0.0, 0.25, 2.8, -0.25, 0.0, 1.8, 0.0, 0.0)
@@ -109,7 +125,7 @@ def in_target(plan: Plan, frame: TruthFrame, floor_depth: float) -> np.ndarray:
 
 
 def report_plan(name: str, plan: Plan, world: World, chain: Chain, normals: TrueNormals,
-                timer: Timer, lining: bool, tolerance_mm: float) -> dict[str, float]:
+                timer: Timer, lining: bool, tolerance_mm: float, totals: list[float]) -> dict[str, float]:
     truth = world.truth
     assert truth is not None
     frame = TruthFrame(truth.centreline)
@@ -147,7 +163,8 @@ def report_plan(name: str, plan: Plan, world: World, chain: Chain, normals: True
           f"range; timing: {plan.timing.times[-1] * plan.passes / 60:.1f} min for all passes, "
           f"joint speed {plan.timing.speed_ratio * 100:.0f} % / accel "
           f"{plan.timing.accel_ratio * 100:.0f} % of the limits")
-    print(f"  planning time {sum(timer.t.values()):.2f} s: geometry, schedule, timing and "
+    print(f"  planning time {min(totals):.2f} s, fastest of {len(totals)} runs (all: "
+          + ", ".join(f"{t:.2f}" for t in totals) + f" s): geometry, schedule, timing and "
           f"deposition {geo_t:.2f} s, IK and clearance {ik_t:.2f} s   (target ≤ 1 s); "
           + ", ".join(f"{k} {v:.2f}" for k, v in timer.t.items()))
     why: dict[str, int] = {}
@@ -158,7 +175,7 @@ def report_plan(name: str, plan: Plan, world: World, chain: Chain, normals: True
             why[key] = why.get(key, 0) + 1
     if why:
         print("  holes: " + ", ".join(f"{k} {v}" for k, v in sorted(why.items(), key=lambda x: -x[1])))
-    return {"reach": float(plan.reachable.mean()), "cv": st.cv, "time": sum(timer.t.values())}
+    return {"reach": float(plan.reachable.mean()), "cv": st.cv, "time": min(totals)}
 
 
 def main() -> None:
@@ -192,9 +209,8 @@ def main() -> None:
     warm_planner(solver, sc.deposition)
     print(f"compiled IK and deposition kernels ready in {time.perf_counter() - t0:.2f} s (first use "
           f"in this process, as the daemon does at start-up; not in the planning times below)")
-    timer = Timer()
-    plan = plan_spray(surf, solver, sc, on_step=timer)
-    ref = report_plan("true rock (3.1 cm samples)", plan, world, chain, normals, timer, False, tol)
+    plan, timer, totals = timed_plan(surf, solver, sc)
+    ref = report_plan("true rock (3.1 cm samples)", plan, world, chain, normals, timer, False, tol, totals)
 
     # 2. IK on the same path: the paper's fixed-joint method against the redundant default
     t0 = time.perf_counter()
@@ -248,9 +264,8 @@ def main() -> None:
     print(f"perception: {len(scan)} returns → {len(psurf.points)} lining points in {t_perc:.2f} s "
           f"(LiDAR: {lc.points} rays, range σ {lc.range_sigma_m} m, dust {lc.dust_fraction * 100:.0f} %, "
           f"mounting error {lc.mount_error_rpy_deg}° corrected as calibrated)")
-    timer = Timer()
-    pplan = plan_spray(psurf, solver, sc, seed=q0, on_step=timer)
-    got = report_plan("perception's cloud", pplan, world, chain, normals, timer, True, tol)
+    pplan, timer, totals = timed_plan(psurf, solver, sc, q0)
+    got = report_plan("perception's cloud", pplan, world, chain, normals, timer, True, tol, totals)
     print(f"  ratio: planning / perception time {got['time'] / t_perc:.2f}×; CV perception / "
           f"truth {got['cv'] / max(ref['cv'], 1e-9):.2f}×")
 
@@ -266,9 +281,9 @@ def main() -> None:
     t_perc2 = time.perf_counter() - t0
     print(f"two scans: the second at joints {list(_SECOND_SCAN)} (sensor at "
           f"{np.round(pose2[:3, 3], 2).tolist()} m), merged and perceived in {t_perc2:.2f} s")
-    timer = Timer()
-    plan2 = plan_spray(surface_from_scan(result2), solver, sc, seed=q0, on_step=timer)
-    two = report_plan("perception's cloud from two scans", plan2, world, chain, normals, timer, True, tol)
+    plan2, timer, totals = timed_plan(surface_from_scan(result2), solver, sc, q0)
+    two = report_plan("perception's cloud from two scans", plan2, world, chain, normals, timer, True, tol,
+                      totals)
     print(f"  ratio: CV two scans / one scan {two['cv'] / max(got['cv'], 1e-9):.2f}×")
 
     # 5. where the boom stands: the same section length at other distances
