@@ -64,6 +64,10 @@ class PathConfig(StrictModel):
                                    "this along the axis from the local surface estimate weigh "
                                    "nothing in it (Tukey's biweight: wire mesh, stray returns); "
                                    "about 3× the cloud's range noise; 0: a plain weighted mean")
+    bridge_m: float = Field(1.0, ge=0.0, le=10.0, description="for the footprint normals, "
+                            "rock unseen over at most this along the axis (a steel arch's strip, "
+                            "its shadow) is bridged by a straight line between the rock seen on "
+                            "either side; 0: only the seen rock is fitted")
     protrusion_m: float = Field(0.1, gt=0.0, le=2.0, description="a surface this far inside "
                                 "the envelope (an arch flange, an object) does not set the "
                                 "stand-off: the rock behind it does")

@@ -13,7 +13,8 @@
   cell the median of its rock points (steel left out), smoothed by normalised convolution
   lightly (σ ``range_sigma_m``: the surface as it is), and as an envelope that also leaves out
   unlabelled protrusions narrower than the footprint, fitted over the footprint by local planes
-  (σ ``normal_sigma_m``, every cell with rock weighing alike: their normals are the spray
+  (σ ``normal_sigma_m``, every cell with rock weighing alike, unseen strips along the axis
+  bridged by straight lines between the rock on either side: their normals are the spray
   axes). Cells without points stay empty;
   cells where only steel was seen take the envelope (the rock behind the arch).
 """
@@ -31,6 +32,7 @@ from scipy.spatial import cKDTree
 
 from daemon.kinematics.geometry import unit
 from daemon.perception.profile import binned_quantile
+from daemon.planning.settings import PathConfig
 
 F64 = NDArray[np.float64]
 Mask = NDArray[np.bool_]
@@ -356,6 +358,22 @@ class SurfaceGrid:
         return self.position[mask], self.normal[mask], self.area[mask]
 
 
+def _bridge(values: F64, known: Mask, max_cells: int) -> tuple[F64, F64]:
+    """Cells not ``known`` between two known cells of the same angle column (axis 1) at most
+    ``max_cells`` apart along the stations (axis 0), filled by linear interpolation between
+    them: (the values with the fills, 1.0 on the filled cells, else 0.0)."""
+    n = values.shape[0]
+    idx = np.broadcast_to(np.arange(n)[:, None], values.shape)
+    prev = np.maximum.accumulate(np.where(known, idx, -1), axis=0)
+    nxt = np.minimum.accumulate(np.where(known, idx, n)[::-1], axis=0)[::-1]
+    fill = ~known & (prev >= 0) & (nxt < n) & (nxt - prev - 1 <= max_cells)
+    cols = np.broadcast_to(np.arange(values.shape[1])[None, :], values.shape)
+    f = (idx - prev) / np.maximum(nxt - prev, 1)
+    line = (values[np.clip(prev, 0, n - 1), cols] * (1 - f)
+            + values[np.clip(nxt, 0, n - 1), cols] * f)
+    return np.where(fill, line, values), fill.astype(float)
+
+
 def section_points(centre: F64, lat: F64, up: F64, angles: ArrayLike, radius: ArrayLike) -> F64:
     """``frame.point`` from the frame already evaluated: points at ``angles`` and ``radius`` in
     the section planes with these centres and lateral and up axes (…, 3), broadcast."""
@@ -372,9 +390,13 @@ def grid_points(frame: TunnelFrame, stations: F64, angles: F64, radius: F64) -> 
 
 
 def build_grid(surface: TargetSurface, s_range: tuple[float, float], cell_m: float,
-               range_sigma_m: float, normal_sigma_m: float, protrusion_m: float = 0.1
-               ) -> SurfaceGrid:
-    """The surface between stations s_range as a :class:`SurfaceGrid` with cells ``cell_m``."""
+               range_sigma_m: float, normal_sigma_m: float, protrusion_m: float = 0.1,
+               bridge_m: float | None = None) -> SurfaceGrid:
+    """The surface between stations s_range as a :class:`SurfaceGrid` with cells ``cell_m``;
+    ``bridge_m``: unseen strips of rock up to this long along the axis are bridged for the
+    footprint fit (None: [path] bridge_m's default)."""
+    if bridge_m is None:
+        bridge_m = float(PathConfig.model_fields["bridge_m"].default)
     s, a, r = surface.station, surface.angle, surface.radius
     sel = (s >= s_range[0] - cell_m) & (s <= s_range[1] + cell_m)
     if not sel.any():
@@ -413,7 +435,14 @@ def build_grid(surface: TargetSurface, s_range: tuple[float, float], cell_m: flo
     # plane (measured on a 400 k-ray sim scan: axis within 2° of the true footprint normal
     # 68.6 -> 71.2 %, on two merged scans 90.9 -> 94.3 %; the true rock's unchanged)
     rock = ((count > 0) & (r_cell >= outer - protrusion_m)).astype(float)
-    r_norm, g_s, g_a, w_norm = _local_plane(r_cell, rock, normal_sigma_m / cell_m)
+    # unseen rock between seen rock of the same angle (an arch's strip, the shadow it casts, a
+    # strip the scan missed) is filled by straight lines between them: the mean slope across a
+    # strip is the difference of its edges over its width, which a plane fitted to one side does
+    # not know (400 k-ray sim scan: axis within 2° 69.8 -> 80.2 %, two merged scans 94.2 ->
+    # 96.8 %); the filled cells count as rock for the footprint fit
+    r_fit, filled_in = _bridge(r_cell, rock > 0, round(bridge_m / cell_m))
+    rock = rock + filled_in
+    r_norm, g_s, g_a, w_norm = _local_plane(r_fit, rock, normal_sigma_m / cell_m)
     # the surface is known where data are near: a tenth of the typical cell's weight (for the
     # footprint-wide field, a fiftieth of the footprint covered: it bridges shadows up to about a
     # footprint wide)

@@ -98,13 +98,18 @@ def test_normals_do_not_lean_towards_a_densely_sampled_patch(rock: TargetSurface
 
 
 def test_a_missing_strip_is_bridged_by_both_sides(rock: TargetSurface) -> None:
-    """A 0.2 m strip of the rock unseen (an arch's shadow): its cells keep normals and an
-    envelope, from the rock on both sides: within 2° (the spray axis target) and 2 cm of the fully seen rock's."""
+    """A 0.2 m strip of the rock unseen (an arch's strip or shadow): its cells keep normals and an
+    envelope from the rock on both sides, bridged by straight lines: normals within 1.3° (p95) of
+    the fully seen rock's footprint normals (a plane fitted to the seen rock alone, bridge_m 0:
+    1.8°), the envelope within 1 cm."""
     seen = rock.select(np.abs(rock.station - 10.0) > 0.1)
-    g = build_grid(seen, (8.5, 11.5), 0.05, 0.03, 0.15)
+    g = build_grid(seen, (8.5, 11.5), 0.05, 0.03, 0.15, bridge_m=1.0)
+    one_sided = build_grid(seen, (8.5, 11.5), 0.05, 0.03, 0.15, bridge_m=0.0)
     full = build_grid(rock, (8.5, 11.5), 0.05, 0.03, 0.15)
     strip = (np.abs(g.stations - 10.0) < 0.08)[:, None] & (g.angles > 0.3)[None, :] \
         & (g.angles < 2.8)[None, :]
     assert np.isfinite(g.normal[strip]).all() and np.isfinite(g.smooth[strip]).all()
-    assert np.percentile(_normal_error(g, rock, strip), 95) < 2.0
-    assert np.max(np.abs(g.smooth[strip] - full.smooth[strip])) < 0.02
+    bridged = np.percentile(_normal_error(g, rock, strip), 95)
+    assert bridged < 1.3
+    assert bridged < 0.8 * np.percentile(_normal_error(one_sided, rock, strip), 95)
+    assert np.max(np.abs(g.smooth[strip] - full.smooth[strip])) < 0.01
