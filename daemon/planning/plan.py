@@ -36,7 +36,7 @@ from daemon.planning.deposition import (
     schedule,
 )
 from daemon.planning.path import SprayPath, plan_path
-from daemon.planning.settings import DepositionConfig, SprayConfig
+from daemon.planning.settings import DepositionConfig, SprayConfig, TrajectoryConfig
 from daemon.planning.slicing import arc_stations, spray_points
 from daemon.planning.surface import (
     F64,
@@ -312,6 +312,12 @@ def warm_planner(solver: IKSolver, dep: DepositionConfig) -> None:
     deposit(one, np.array([[0.0, 0.0, 1.0]]), np.array([[0.0, 0.0, -1.0]]), dep, 1.0)
 
 
+def _obstacles(surface: TargetSurface, cfg: TrajectoryConfig, chain: Chain) -> Obstacles:
+    obstacles = Obstacles(*surface.clearance_cloud(), cfg)
+    obstacles.goal(chain)
+    return obstacles
+
+
 def plan_spray(surface: TargetSurface, solver: IKSolver, cfg: SprayConfig,
                seed: F64 | None = None, required: Required | None = None,
                design_radius: Callable[[F64], F64] | None = None,
@@ -321,9 +327,10 @@ def plan_spray(surface: TargetSurface, solver: IKSolver, cfg: SprayConfig,
     for ``fill_overbreak``; ``seed``: the boom's joints now (the first point starts near them)."""
     step = on_step or (lambda _name: None)
     with ThreadPoolExecutor(max_workers=1) as pool:
-        # the obstacles (thinning, distance grid, tree: mostly outside the interpreter) are built
-        # on a worker thread while the geometry is planned
-        building = (pool.submit(lambda: Obstacles(*surface.clearance_cloud(), cfg.trajectory))
+        # the obstacles and the IK's clearance goal on them (thinning, occupancy grid, trees:
+        # mostly outside the interpreter) are built on a worker thread while the geometry is
+        # planned
+        building = (pool.submit(_obstacles, surface, cfg.trajectory, solver.chain)
                     if cfg.trajectory.clearance else None)
         geo = plan_geometry(surface, cfg, required, design_radius, step)
         sched = plan_schedule(geo, cfg, required is not None)

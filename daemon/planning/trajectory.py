@@ -81,6 +81,15 @@ class Obstacles:
         self.cfg = cfg
         self.bound = max(0.5, 2.0 * cfg.link_clearance_m, cfg.nozzle_clearance_m)
         self.rock = RockCloud(cloud, normals, voxel_m, self.bound)
+        self._goal: tuple[Chain, Clearance] | None = None
+
+    def goal(self, chain: Chain) -> Clearance:
+        """The IK's clearance goal for ``chain`` on this cloud (built once: it thins the cloud
+        again and builds its own tree, which plan_spray does on its worker thread). The links
+        keep a little more than the checked clearance, so that the check passes."""
+        if self._goal is None or self._goal[0] is not chain:
+            self._goal = chain, Clearance(chain, self.rock, _CLEARANCE_BUFFER * self.cfg.link_clearance_m)
+        return self._goal[1]
 
     def margins(self, chain: Chain, q: F64) -> tuple[F64, F64, NDArray[np.int64]]:
         """For joint rows q (N, n, no NaN): the nozzle tip's distance to the cloud (N,), the
@@ -145,9 +154,7 @@ def solve_joints(solver: IKSolver, path: SprayPath, frame: TunnelFrame, cfg: Tra
     _, th, _ = frame.coords(path.surface)
     angle = lining_angle(th)
     start = None if seed is None else np.asarray(seed, dtype=float)
-    # the links keep a little more than the checked clearance, so that the check passes
-    clear = None if obstacles is None else Clearance(chain, obstacles.rock,
-                                                     _CLEARANCE_BUFFER * cfg.link_clearance_m)
+    clear = None if obstacles is None else obstacles.goal(chain)
     chunks = _chunks(path.arc)
     P, D = path.positions, path.directions
     batched = sequential = 0

@@ -187,8 +187,9 @@ def test_bad_input_gets_a_clear_error(surface: TargetSurface, solver: IKSolver,
 def test_postures_through_an_obstacle_are_solved_again_from_clear_neighbours(
         solver: IKSolver, plan: Plan, chain: Chain) -> None:
     """A block around the main boom's head at three points of an arc (its postures go through
-    it): those are solved again with the clearance goal from the nearest clear posture of the
-    arc, come out clearer and still on their targets; the clear postures are left alone."""
+    it): the postures nearer it than the clearance are solved again with the clearance goal from
+    the nearest clear posture of the arc; none comes out less clear, those deep in the block come
+    out of it, most clear it, all stay on their targets; the clear postures are left alone."""
     from daemon.kinematics.clearance import Clearance, RockCloud
     from daemon.planning.trajectory import _chunks, _clear_from_neighbours
 
@@ -203,7 +204,10 @@ def test_postures_through_an_obstacle_are_solved_again_from_clear_neighbours(
     assert bad[40:43].all() and not bad.all()
     out = _clear_from_neighbours(solver, P, D, q, _chunks(plan.path.arc), clear, 0.1)
     after = clear.gap(out)
-    assert np.all(after[bad] > before[bad])
+    assert np.all(after[bad] >= before[bad])
+    deep = before < -0.05  # through the block, not grazing it
+    assert deep.sum() >= 3 and np.all(after[deep] > 0.0)
+    assert np.mean(after[bad] >= 0.1) > 0.8
     np.testing.assert_array_equal(out[~bad], q[~bad])
     tip, axis = chain.nozzle(out[bad])
     assert np.max(np.linalg.norm(tip - P[bad], axis=1)) < 0.01
