@@ -6,10 +6,11 @@ unknown over more than ``max_gap_m``), smoothed (Gaussian σ ``smoothing_m`` alo
 that the nozzle ignores smaller bumps), and each is moved ``standoff_m`` inward along the local
 surface normal, which is the spray axis: the normal is the surface grid's, averaged over the spray
 footprint (of the envelope: steel arches do not tilt it); the stand-off is measured along that
-axis to the local surface (not to the smoothed profile), so a bump under the axis moves the
-nozzle back by the bump, not sideways, except where that surface is an arch flange or something
-else well inside the envelope, or unseen: there the envelope sets it. The nozzle points are
-then spaced evenly along the arc.
+axis to the local surface (not to the smoothed profile; its σ widened where the cloud is sparse,
+``range_min_points``, and returns in front of the rock down-weighted, ``range_outlier_m``), so a
+bump under the axis moves the nozzle back by the bump, not sideways, except where that surface
+is an arch flange or something else well inside the envelope, or unseen: there the envelope sets
+it. The nozzle points are then spaced evenly along the arc.
 
 Arcs run right to left (decreasing angle); with ``serpentine`` the next arc runs back the other
 way, joined by a short spraying link at the arc ends; otherwise every arc starts on the same side
