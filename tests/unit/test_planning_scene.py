@@ -145,6 +145,7 @@ def test_a_selected_surface_keeps_the_tunnel_coordinates_of_its_points(smooth: W
     s, th, r = surf.frame.coords(part.points)
     assert np.allclose(part.station, s, atol=1e-12) and np.allclose(part.radius, r, atol=1e-12)
     assert np.allclose(part.angle, lining_angle(th), atol=1e-12)
+    assert part.normals is not None and surf.normals is not None
     assert np.array_equal(part.normals, surf.normals[keep])
     with pytest.raises(PlanningError, match="empty"):
         surf.select(np.zeros(len(surf.points), dtype=bool))
