@@ -14,6 +14,7 @@ task's null space: the nozzle stays on its target while the boom bends away from
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -37,10 +38,12 @@ def _screen() -> Callable[..., NDArray[np.int64]]:
     return near_points
 
 
-def warm_screen() -> None:
-    """Load the compiled screen now (see IKSolver.warm)."""
+def warm_kernels(chain: Chain) -> None:
+    """Load the compiled screen and link samples now (see IKSolver.warm)."""
     _screen()(np.zeros((1, 3)), np.zeros(3), 1.0, np.zeros(3, dtype=np.int64),
               np.zeros(3, dtype=np.int64), np.zeros(1, dtype=bool))
+    one = np.zeros((1, 3))
+    Clearance(chain, RockCloud(one, one + [0.0, 0.0, 1.0], 0.1, 0.5), 0.1)._samples(chain.mid[None])
 
 
 class RockCloud:
@@ -149,6 +152,9 @@ class Clearance:
         # sample s lies on segment seg[s] (frame seg to frame seg + 1) at fraction frac[s]
         self.seg = np.concatenate([np.full(len(f), k) for k, f in self.samples if len(f)])
         self.frac = np.concatenate([f for _, f in self.samples if len(f)])
+        self._seg = np.ascontiguousarray(self.seg, dtype=np.int64)
+        self._frac = np.ascontiguousarray(self.frac, dtype=float)
+        self._kernel: tuple[Any, ...] | None = None
 
     def _points(self, q: F64) -> tuple[F64, F64]:
         """Sample points (S, N, 3) and every D-H frame (N, L+1, 4, 4)."""
@@ -160,18 +166,29 @@ class Clearance:
         pts = a + self.frac[None, :, None] * (o[:, self.seg + 1] - a)
         return np.transpose(pts, (1, 0, 2)), F
 
+    def _samples(self, q: F64) -> F64:
+        """The link samples (S, N, 3) of postures q (N, n), by the compiled kernel (one walk of
+        the chain per posture; the same points as :meth:`_points`)."""
+        if self._kernel is None:
+            # imported on first use: numba takes ~0.5 s to import
+            from daemon.kinematics.fixed_ik_jit import link_tables
+            from daemon.kinematics.redundant_jit import link_samples
+
+            self._kernel = link_samples, *link_tables(self.chain)
+        fn, links, par = self._kernel
+        return fn(np.ascontiguousarray(q, dtype=float), links, par, self._seg, self._frac)
+
     def gap(self, q: ArrayLike) -> F64:
         """Smallest clearance of any link sample, (N,) m (negative: behind the rock)."""
         arr, _ = self.chain.as_batch(q)
-        pts, _ = self._points(arr)
-        return np.min(self._signed(pts)[0], axis=0)
+        return np.min(self._signed(self._samples(arr))[0], axis=0)
 
     def planes(self, q: ArrayLike) -> tuple[F64, F64, F64]:
         """For postures q: each link sample (S, N, 3), its nearest rock point (S, N, 3) and that
         point's inward normal (S, N, 3), zero where no rock point is within the bound (the sample
         is clear)."""
         arr, _ = self.chain.as_batch(q)
-        pts = self._points(arr)[0]
+        pts = self._samples(arr)
         return (pts, *self._planes(pts))
 
     def _planes(self, pts: F64) -> tuple[F64, F64]:

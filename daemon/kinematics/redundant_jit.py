@@ -398,3 +398,30 @@ def solve_chain(P: F64, X: F64, start: F64, jl: I64, links: I64, par: F64, jt: F
             out[k, j] = v
             prev[j] = v
     return out, N
+
+
+@numba.njit(cache=True, nogil=True)
+def link_samples(q: F64, links: I64, par: F64, seg: I64, frac: F64) -> F64:
+    """Points along the links of postures q (N, n), (S, N, 3): sample s on the segment from
+    D-H frame origin seg[s] to seg[s] + 1 at fraction frac[s] (Clearance's samples, without
+    building every 4×4 frame as Chain.frames does)."""
+    N, L, S = q.shape[0], links.shape[0], seg.shape[0]
+    out = np.empty((S, N, 3))
+    R, t = np.empty((3, 3)), np.empty(3)
+    Ol = np.empty((L + 1, 3))
+    for k in range(N):
+        R[:, :] = 0.0
+        R[0, 0] = R[1, 1] = R[2, 2] = 1.0
+        t[:] = 0.0
+        for i in range(L):
+            for m in range(3):
+                Ol[i, m] = t[m]
+            joint = links[i, 1]
+            link_step(R, t, links[i, 0], q[k, joint] if joint >= 0 else 0.0, par, i)
+        for m in range(3):
+            Ol[L, m] = t[m]
+        for s_ in range(S):
+            a, f = seg[s_], frac[s_]
+            for m in range(3):
+                out[s_, k, m] = Ol[a, m] + f * (Ol[a + 1, m] - Ol[a, m])
+    return out

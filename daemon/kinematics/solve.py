@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from daemon.kinematics.chain import F64, Chain
-from daemon.kinematics.clearance import Clearance, warm_screen
+from daemon.kinematics.clearance import Clearance, warm_kernels
 from daemon.kinematics.fixed_ik import FixedJointIK, FixedSolutions, axis_poses
 from daemon.kinematics.geometry import unit, wrap_angle
 from daemon.kinematics.redundant_ik import RedundantIK
@@ -105,12 +105,12 @@ class IKSolver:
         cache, ~0.5 s, or compiles them, seconds, after an install), so that a plan does not:
         the redundant solver's (with and without a clearance goal is the same kernel) and the
         closed form's for one pose and for a few, the redundant solver's run along a path, and
-        the rock queries' screen."""
+        the rock queries' screen and link samples."""
         ch = self.chain
         T = ch.fk(ch.mid)
         self.polish.solve(T[None, :3, 3], T[None, :3, 0], ch.mid[None])
         self.redundant.solve_chain(T[None, :3, 3], T[None, :3, 0], ch.mid)
-        warm_screen()
+        warm_kernels(ch)
         self.fixed.solve(T)
         self.fixed.solve(np.stack([T, T]))
 

@@ -210,7 +210,8 @@ def test_warm_loads_the_compiled_kernels_a_plan_uses(cfg: Config, chain: Chain) 
     assert s.polish._jit is not None and s.fixed._jit is not None
     from daemon.kinematics import clearance_jit, redundant_jit
 
-    for kernel in (redundant_jit.solve_batch, redundant_jit.solve_chain, clearance_jit.near_points):
+    for kernel in (redundant_jit.solve_batch, redundant_jit.solve_chain, redundant_jit.link_samples,
+                   clearance_jit.near_points):
         assert kernel.signatures, kernel
 
 
@@ -258,3 +259,15 @@ def test_a_large_batch_split_over_threads_gives_the_same_joints(solver: IKSolver
     np.testing.assert_array_equal(one.q, split.q)
     np.testing.assert_array_equal(one.iterations, split.iterations)
     np.testing.assert_array_equal(one.converged, split.converged)
+
+
+def test_compiled_link_samples_are_the_frames_points(chain: Chain) -> None:
+    """The clearance goal's link samples from the compiled walk of the chain equal those
+    interpolated between Chain.frames' origins, for postures anywhere in the limits."""
+    from daemon.kinematics.clearance import Clearance
+
+    rng = np.random.default_rng(2)
+    rock = rng.normal(size=(300, 3))
+    clear = Clearance(chain, RockCloud(rock, rock, 0.05, 0.5), 0.125)
+    q = rng.uniform(chain.lower, chain.upper, (40, chain.n))
+    np.testing.assert_allclose(clear._samples(q), clear._points(q)[0], atol=1e-12)
