@@ -43,7 +43,7 @@ def warm_kernels(chain: Chain) -> None:
     _screen()(np.zeros((1, 3)), np.zeros(3), 1.0, np.zeros(3, dtype=np.int64),
               np.zeros(3, dtype=np.int64), np.zeros(1, dtype=bool))
     one = np.zeros((1, 3))
-    Clearance(chain, RockCloud(one, one + [0.0, 0.0, 1.0], 0.1, 0.5), 0.1)._samples(chain.mid[None])
+    Clearance(chain, RockCloud(one, np.array([[0.0, 0.0, 1.0]]), 0.1, 0.5), 0.1)._samples(chain.mid[None])
 
 
 class RockCloud:

@@ -229,7 +229,7 @@ def plan_geometry(surface: TargetSurface, cfg: SprayConfig, required: Required |
         tree = pool.submit(LocalSurface, rock.points, pc.range_sigma_m, pc.range_neighbours)
         grid = build_grid(local_surface, (max(lo, float(local_surface.station.min())),
                                           min(hi, float(local_surface.station.max()))),
-                          pc.grid_cell_m, pc.range_sigma_m, sigma_n, pc.protrusion_m)
+                          pc.grid_cell_m, pc.range_sigma_m, sigma_n, pc.protrusion_m, pc.bridge_m)
         mask = grid.mask(region)
         if not mask.any():
             raise PlanningError("no target region: the surface grid has no cell in the section")

@@ -102,7 +102,7 @@ def measure_thickness(before: TargetSurface, after_points: F64, cfg: SprayConfig
     region = target_region(before, t.start_ahead_m, t.length_m, t.min_height_m, t.face_clearance_m)
     sigma_n = pc.normal_sigma_m or float(footprint_sigma(cfg.deposition, pc.standoff_m))
     grid = build_grid(before, (region.start, region.end), pc.grid_cell_m, pc.range_sigma_m,
-                      sigma_n, pc.protrusion_m)
+                      sigma_n, pc.protrusion_m, pc.bridge_m)
     mask = grid.mask(region)
     if not mask.any():
         raise PlanningError("no target region: the before scan has no cell in the section")
