@@ -238,3 +238,20 @@ def test_obstacles_that_are_not_finite_points_are_refused(surface: TargetSurface
         with pytest.raises(PlanningError, match=match):
             TargetSurface(surface.points, surface.frame, surface.floor_depth, surface.boom_station,
                           surface.face_station, surface.normals, surface.steel, bad)
+
+
+def test_the_configured_bridge_reaches_the_surface_grid(surface: TargetSurface, short: SprayConfig,
+                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    """[path] bridge_m is what the planner's surface grid is built with (not its default)."""
+    import daemon.planning.plan as planning
+
+    seen: list[float | None] = []
+    build = planning.build_grid
+
+    def spy(*args, **kwargs):  # type: ignore[no-untyped-def]
+        seen.append(args[6] if len(args) > 6 else kwargs.get("bridge_m"))
+        return build(*args, **kwargs)
+
+    monkeypatch.setattr(planning, "build_grid", spy)
+    planning.plan_geometry(surface, spray(short, path={"bridge_m": 0.37}))
+    assert seen == [0.37]

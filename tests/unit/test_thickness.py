@@ -78,3 +78,20 @@ def test_bad_inputs_are_clear_errors(before: TargetSurface, cfg: Config) -> None
     with pytest.raises(PlanningError, match="values for 2 stations"):
         required_from_json({"target_mm": 100, "map": {"stations_m": [1, 2], "angles_deg": [0, 1],
                                                       "thickness_mm": [[1.0]]}}, 20.0)
+
+
+def test_the_measurement_grid_uses_the_configured_bridge(rough: World, before: TargetSurface, cfg: Config,
+                                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    import daemon.planning.thickness as thickness
+
+    seen: list[float | None] = []
+    build = thickness.build_grid
+
+    def spy(*args, **kwargs):  # type: ignore[no-untyped-def]
+        seen.append(args[6] if len(args) > 6 else kwargs.get("bridge_m"))
+        return build(*args, **kwargs)
+
+    monkeypatch.setattr(thickness, "build_grid", spy)
+    sc = spray(cfg.spray, target={"start_ahead_m": 10.0, "length_m": 2.0}, path={"bridge_m": 0.42})
+    measure_thickness(before, _after(rough, 0.100).points, sc)
+    assert seen == [0.42]
