@@ -218,6 +218,9 @@ class IKSolver:
         reason."""
         P, D = _checked_path(positions, directions)
         start = None if seed is None else np.asarray(seed, dtype=float)
+        if start is not None and (start.shape != (self.chain.n,) or not np.isfinite(start).all()):
+            raise ValueError(f"a path's seed must be {self.chain.n} finite joint values, got "
+                             f"{np.array2string(start, precision=3)}")
         if mode == "fixed":
             q, reason = self._fixed_path(P, D, start)
         else:

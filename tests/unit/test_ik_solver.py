@@ -150,6 +150,9 @@ def test_path_rejects_bad_input(solver: IKSolver) -> None:
         solver.solve_path([[9.0, 0.0, 3.0]], [[0.0, 0.0, 0.0]])
     with pytest.raises(ValueError, match=r"\(N, 3\)"):
         solver.solve_path([[9.0, 0.0]], [[1.0, 0.0]])
+    for seed in (np.full(8, np.nan), np.zeros(3)):
+        with pytest.raises(ValueError, match="seed must be 8 finite joint values"):
+            solver.solve_path([[9.0, 0.0, 3.0]], [[0.0, 0.0, 1.0]], seed=seed)
 
 
 def test_unreachable_point_in_a_path_is_a_hole_with_a_reason(chain: Chain, solver: IKSolver) -> None:
