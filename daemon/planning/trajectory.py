@@ -98,7 +98,7 @@ class Obstacles:
         n = len(q)
         tip, _ = chain.nozzle(q)
         d_tip, _ = self.rock.nearest(tip)
-        pts, link = _segments(chain, q, self.cfg.link_sample_m)
+        pts, link = link_points(chain, q, self.cfg.link_sample_m)
         flat = pts.reshape(-1, 3)
         d, idx = self.rock.nearest(flat)
         near = np.isfinite(d)
@@ -197,6 +197,19 @@ def solve_joints(solver: IKSolver, path: SprayPath, frame: TunnelFrame, cfg: Tra
             r = solver.solve_path(P[c][flip], D[c][flip], seed=prev)
             q[c], reason[c] = r.q[flip], np.array(r.reason, dtype=object)[flip]
             sequential += 1
+            solved = c[~np.isnan(q[c, 0])]
+            if solved.size and _steps(chain, q[c], None) > cfg.max_joint_step:
+                # the arc reconfigures on the way (its wrist sweep ran into a limit): solved
+                # again from its far end, from the posture the sweep arrived at there, it often
+                # fits one branch, and the reconfiguration moves to the link before it
+                back = slice(None, None, -1) if k > t else slice(None)
+                far = solved[-1] if k > t else solved[0]
+                r2 = solver.solve_path(P[c][back], D[c][back], seed=q[far])
+                q2 = r2.q[back]
+                if (np.count_nonzero(r2.reachable) >= solved.size
+                        and _steps(chain, q2, None) < _steps(chain, q[c], None)):
+                    q[c], reason[c] = q2, np.array(r2.reason, dtype=object)[back]
+                sequential += 1
         q = solver.smooth_path(P, D, q)
         if clear is not None and obstacles is not None:
             ok = ~np.isnan(q[:, 0])
@@ -267,7 +280,7 @@ def _clear_from_neighbours(solver: IKSolver, P: F64, D: F64, q_path: F64,
     return q
 
 
-def _segments(chain: Chain, q: F64, sample_m: float) -> tuple[F64, NDArray[np.int64]]:
+def link_points(chain: Chain, q: F64, sample_m: float) -> tuple[F64, NDArray[np.int64]]:
     """Points along every link (segments between consecutive D-H frame origins), (N, K, 3), and
     the link index of each of the K points."""
     origins = chain.frames(q)[:, :, :3, 3]  # (N, L+1, 3)
