@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -51,7 +51,7 @@ from daemon.planning.surface import (
     target_region,
 )
 from daemon.planning.timing import Timing, time_path
-from daemon.planning.trajectory import JointPath, Obstacles, solve_joints
+from daemon.planning.trajectory import JointPath, Obstacles, SweepingMove, solve_joints, sweeping_moves
 
 Hook = Callable[[str], None]
 
@@ -122,6 +122,10 @@ class Plan:
     predicted_mm: F64
     stats: LayerStats
     standoff_m: float
+    # long moves between consecutive reachable points, and those that would sweep the boom
+    # within the link clearance of the cloud on the way (trajectory.sweeping_moves)
+    long_moves: int = 0
+    sweeping: list[SweepingMove] = field(default_factory=list)
 
     @property
     def passes(self) -> int:
@@ -345,7 +349,9 @@ def plan_spray(surface: TargetSurface, solver: IKSolver, cfg: SprayConfig,
         idx = np.flatnonzero(reachable)
         reason[idx[~clear]] = np.array(why, dtype=object)[~clear]
         reachable[idx[~clear]] = False
+    long_moves, sweeping = (0, []) if obstacles is None else sweeping_moves(
+        obstacles, solver.chain, joints.q, reachable, cfg.trajectory.max_joint_step)
     step("clearance")
     timing, predicted, stats = lay_layer(geo, sched, joints.q, reachable, solver.chain, cfg, step)
     return Plan(geo.region, sched, geo.path, joints, reachable, list(reason), timing, geo.grid,
-                geo.mask, geo.required_mm, predicted, stats, cfg.path.standoff_m)
+                geo.mask, geo.required_mm, predicted, stats, cfg.path.standoff_m, long_moves, sweeping)

@@ -62,4 +62,6 @@ def plan_summary(plan: Plan, chain: Chain) -> dict[str, Any]:
                                    "of_range": _num(float(step[worst] / chain.range[worst]), 4)},
             "predicted_mean_mm": _num(st.mean_mm, 2), "predicted_cv": _num(st.cv, 4),
             "within_tolerance": _num(st.within_tolerance, 4),
-            "covered_fraction": _num(st.covered, 4), "m3_per_m": _num(st.m3_per_m, 3)}
+            "covered_fraction": _num(st.covered, 4), "m3_per_m": _num(st.m3_per_m, 3),
+            "long_moves": plan.long_moves, "sweeping_moves": len(plan.sweeping),
+            "sweeping_closest_m": _num(min((m.closest_m for m in plan.sweeping), default=float("nan")), 3)}

@@ -240,6 +240,60 @@ def solve_joints(solver: IKSolver, path: SprayPath, frame: TunnelFrame, cfg: Tra
     return JointPath(q, ok, list(reason), step, batched, sequential)
 
 
+@dataclass(frozen=True)
+class SweepingMove:
+    """A move between consecutive reachable points (``start`` → ``end``, path indices) that
+    would sweep the boom within the link clearance of the cloud on the way."""
+
+    start: int
+    end: int
+    step: float  # the largest joint step, as a share of that joint's range
+    closest_m: float  # the smallest clearance on the way (negative: behind the rock surface)
+    what: str
+
+
+def sweeping_moves(obstacles: Obstacles, chain: Chain, q: F64, reachable: NDArray[np.bool_],
+                   max_step: float) -> tuple[int, list[SweepingMove]]:
+    """The long moves (a joint stepping more than ``max_step`` of its range) between consecutive
+    reachable points, and those of them that would sweep a link or the nozzle within
+    ``link_clearance_m`` of the cloud or behind the rock on the way.
+
+    The clearance check covers the postures at the points, not the motion between them; where
+    the joints step far (next to a hole, where the clearance goal has bent the boom into another
+    posture family) the move can swing a link through an obstacle. Each long move is looked at
+    at postures interpolated in joint space (the executed spline runs close to that line between
+    two knots), so many that no link point moves more than the link clearance between two.
+    Planning a detour for such a reconfiguration (a retreat and approach) is not done yet: they
+    are reported, for the operator to see before spraying."""
+    run = np.flatnonzero(reachable)
+    if len(run) < 2:
+        return 0, []
+    rel = np.abs(np.diff(q[run], axis=0)) / chain.range
+    long = np.flatnonzero(rel.max(axis=1) > max_step)
+    c = obstacles.cfg
+    limit = c.link_clearance_m
+    names = [lk.name for lk in chain.links]
+    out = []
+    for k in long:
+        qa, qb = q[run[k]], q[run[k + 1]]
+        ends, _ = link_points(chain, np.stack([qa, qb]), c.link_sample_m)
+        m = max(2, int(np.ceil(np.max(np.linalg.norm(ends[1] - ends[0], axis=1)) / limit)))
+        f = (np.arange(m) + 0.5) / m
+        tip, gap, link = obstacles.margins(chain, qa + f[:, None] * (qb - qa))
+        worst = np.minimum(tip, gap)
+        s_ = int(np.argmin(worst))
+        if worst[s_] >= limit:
+            continue
+        j = int(np.argmax(rel[k]))
+        what = (f"the nozzle {tip[s_]:.2f} m from the cloud" if tip[s_] <= gap[s_]
+                else f"link {names[link[s_]]} {abs(gap[s_]):.2f} m "
+                     f"{'behind the rock surface' if gap[s_] < 0 else 'from the rock'}")
+        out.append(SweepingMove(int(run[k]), int(run[k + 1]), float(rel[k, j]), float(worst[s_]),
+                                f"the move from point {run[k]} to {run[k + 1]} ({chain.names[j]} "
+                                f"{rel[k, j] * 100:.0f} % of its range) would sweep {what}"))
+    return len(long), out
+
+
 def _clear_from_neighbours(solver: IKSolver, P: F64, D: F64, q_path: F64,
                            chunks: list[NDArray[np.int64]], clear: Clearance, limit_m: float,
                            rounds: int = 2, gap: F64 | None = None,

@@ -378,6 +378,13 @@ class Service:
                             f"passes, {s['duration_s']} s, {round(100 * (s['reachable'] or 0), 1)} % "
                             f"reachable; {path}")
             p = result.plan
+            if p.sweeping:
+                worst = min(p.sweeping, key=lambda m: m.closest_m)
+                self.events.add("warning", "job", f"plan {job.id}: {len(p.sweeping)} of its "
+                                f"{p.long_moves} long moves (a reconfiguration between neighbouring "
+                                f"points) would sweep the boom within the link clearance of the cloud "
+                                f"on the way; the worst: {worst.what}. The postures are checked, the "
+                                "motion between them is not avoided yet: watch the boom there")
             self.view.send("show_path", p.path.positions, p.path.directions, p.reachable)
             shown = p.mask & np.isfinite(p.predicted_mm)
             self.view.send("show_thickness", p.grid.position[shown], p.predicted_mm[shown])

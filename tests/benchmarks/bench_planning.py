@@ -37,7 +37,6 @@ from daemon.planning.plan import Plan, lay_layer, plan_geometry, plan_schedule, 
 from daemon.planning.settings import SprayConfig, TrajectoryConfig
 from daemon.planning.sources import TruthFrame, surface_from_scan, surface_from_truth
 from daemon.planning.surface import TargetSurface, lining_angle
-from daemon.planning.trajectory import Obstacles, link_points
 from drivers.lidar.scan import LABEL
 from drivers.sim.lidar import SimLidar, lidar_poses
 from drivers.sim.world import Truth, World, generate_world
@@ -125,38 +124,9 @@ def in_target(plan: Plan, frame: TruthFrame, floor_depth: float) -> np.ndarray:
     return (s >= plan.region.start) & (s <= plan.region.end) & (h >= plan.region.min_height)
 
 
-def sweeping_moves(plan: Plan, surface: TargetSurface, cfg: TrajectoryConfig, chain: Chain,
-                   run: np.ndarray, rel: np.ndarray) -> str:
-    """How many of the boom's long moves between consecutive reachable points (more than
-    ``max_step`` of a joint's range) would sweep a link or the nozzle within the link clearance of
-    the planner's cloud on the way, at postures interpolated in joint space so that no link point
-    moves more than that clearance between two. The plan's clearance check covers the postures
-    at the points only."""
-    max_step = cfg.max_joint_step
-    long = np.flatnonzero(rel > max_step)
-    if long.size == 0:
-        return f"long moves (a joint over {max_step * 100:.0f} % of its range): none"
-    obst = Obstacles(*surface.clearance_cloud(), cfg)
-    limit = cfg.link_clearance_m
-    sweeping, closest = 0, np.inf
-    for k in long:
-        qa, qb = plan.joints.q[run[k]], plan.joints.q[run[k + 1]]
-        ends, _ = link_points(chain, np.stack([qa, qb]), cfg.link_sample_m)
-        m = max(2, int(np.ceil(np.max(np.linalg.norm(ends[1] - ends[0], axis=1)) / limit)))
-        f = (np.arange(m) + 0.5) / m
-        tip, gap, _ = obst.margins(chain, qa + f[:, None] * (qb - qa))
-        worst = float(min(tip.min(), gap.min()))
-        closest = min(closest, worst)
-        sweeping += worst < limit
-    return (f"long moves (a joint over {max_step * 100:.0f} % of its range) between consecutive "
-            f"reachable points: {long.size}, of which {sweeping} would sweep a link or the nozzle "
-            f"within {limit:.2f} m of the cloud or behind the rock on the way (closest "
-            f"{closest:.2f} m; joint-space interpolation; the postures themselves are checked)")
-
-
 def report_plan(name: str, plan: Plan, world: World, chain: Chain, normals: TrueNormals,
                 timer: Timer, lining: bool, tolerance_mm: float, totals: list[float],
-                surface: TargetSurface, traj: TrajectoryConfig) -> dict[str, float]:
+                traj: TrajectoryConfig) -> dict[str, float]:
     truth = world.truth
     assert truth is not None
     frame = TruthFrame(truth.centreline)
@@ -200,7 +170,11 @@ def report_plan(name: str, plan: Plan, world: World, chain: Chain, normals: True
     print(f"  arcs with a joint step of more than {traj.max_joint_step * 100:.0f} % of a range inside them "
           f"(a reconfiguration mid-arc): {len(jumps)} of {len(plan.path.arcs)}"
           + (f" (arcs {', '.join(str(int(a)) for a in jumps)})" if len(jumps) else ""))
-    print("  " + sweeping_moves(plan, surface, traj, chain, run, rel))
+    worst = min((m.closest_m for m in plan.sweeping), default=float("nan"))
+    print(f"  long moves (a joint over {traj.max_joint_step * 100:.0f} % of its range) between "
+          f"consecutive reachable points: {plan.long_moves}, of which {len(plan.sweeping)} would sweep "
+          f"a link or the nozzle within {traj.link_clearance_m:.2f} m of the cloud or behind the rock "
+          f"on the way (closest {worst:.2f} m; the postures themselves are checked)")
     print(f"  largest joint step between neighbours: {chain.names[j]} {step[j] * 100:.1f} % of its "
           f"range; timing: {plan.timing.times[-1] * plan.passes / 60:.1f} min for all passes, "
           f"joint speed {plan.timing.speed_ratio * 100:.0f} % / accel "
@@ -253,7 +227,7 @@ def main() -> None:
           f"in this process, as the daemon does at start-up; not in the planning times below)")
     plan, timer, totals = timed_plan(surf, solver, sc)
     ref = report_plan("true rock (3.1 cm samples)", plan, world, chain, normals, timer, False, tol, totals,
-                      surf, sc.trajectory)
+                      sc.trajectory)
 
     # 2. IK on the same path: the paper's fixed-joint method against the redundant default
     t0 = time.perf_counter()
@@ -308,7 +282,7 @@ def main() -> None:
           f"(LiDAR: {lc.points} rays, range σ {lc.range_sigma_m} m, dust {lc.dust_fraction * 100:.0f} %, "
           f"mounting error {lc.mount_error_rpy_deg}° corrected as calibrated)")
     pplan, timer, totals = timed_plan(psurf, solver, sc, q0)
-    got = report_plan("perception's cloud", pplan, world, chain, normals, timer, True, tol, totals, psurf,
+    got = report_plan("perception's cloud", pplan, world, chain, normals, timer, True, tol, totals,
                       sc.trajectory)
     print(f"  ratio: planning / perception time {got['time'] / t_perc:.2f}×; CV perception / "
           f"truth {got['cv'] / max(ref['cv'], 1e-9):.2f}×")
@@ -325,10 +299,9 @@ def main() -> None:
     t_perc2 = time.perf_counter() - t0
     print(f"two scans: the second at joints {list(_SECOND_SCAN)} (sensor at "
           f"{np.round(pose2[:3, 3], 2).tolist()} m), merged and perceived in {t_perc2:.2f} s")
-    surf2 = surface_from_scan(result2)
-    plan2, timer, totals = timed_plan(surf2, solver, sc, q0)
+    plan2, timer, totals = timed_plan(surface_from_scan(result2), solver, sc, q0)
     two = report_plan("perception's cloud from two scans", plan2, world, chain, normals, timer, True, tol,
-                      totals, surf2, sc.trajectory)
+                      totals, sc.trajectory)
     print(f"  ratio: CV two scans / one scan {two['cv'] / max(got['cv'], 1e-9):.2f}×")
 
     # 5. where the boom stands: the same section length at other distances

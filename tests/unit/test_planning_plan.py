@@ -112,6 +112,7 @@ def test_json_has_exactly_the_documented_fields(plan: Plan, chain: Chain) -> Non
     assert doc["thickness"]["map"] == "plan.png"
     summary = plan_summary(plan, chain)
     assert summary["passes"] == plan.passes and 0 < summary["largest_joint_step"]["of_range"] < 1
+    assert summary["sweeping_moves"] == len(plan.sweeping) <= summary["long_moves"] == plan.long_moves
 
 
 def _with_extra(surface: TargetSurface, extra: np.ndarray) -> TargetSurface:
@@ -255,3 +256,31 @@ def test_the_configured_bridge_reaches_the_surface_grid(surface: TargetSurface, 
     monkeypatch.setattr(planning, "build_grid", spy)
     planning.plan_geometry(surface, spray(short, path={"bridge_m": 0.37}))
     assert seen == [0.37]
+
+
+def test_a_long_move_that_would_sweep_a_link_through_an_obstacle_is_reported(
+        chain: Chain, short: SprayConfig) -> None:
+    """Postures A, B far from A in joint space, then one next to B. Both postures clear a block
+    that the boom's head passes through half-way from A to B: that move is reported with the
+    link and how deep; the short move after it is not; without the block nothing is."""
+    from daemon.planning.trajectory import Obstacles, sweeping_moves
+
+    a = chain.mid.copy()
+    b = a.copy()
+    b[chain.index("slew")] += 0.5 * chain.range[chain.index("slew")]
+    q = np.stack([a, b, b + 0.01 * chain.range])
+    head = chain.frames(0.5 * (a + b))[5, :3, 3]
+    grid = np.stack(np.meshgrid(*[np.linspace(-0.15, 0.15, 7)] * 3), -1).reshape(-1, 3)
+    down = np.tile([0.0, 0.0, -1.0], (len(grid), 1))
+    cfg = short.trajectory
+    obst = Obstacles(head + grid, down, cfg)
+    assert obst.check(chain, q)[0].all()  # each posture is clear: only the move between is not
+    n_long, moves = sweeping_moves(obst, chain, q, np.ones(3, dtype=bool), cfg.max_joint_step)
+    assert n_long == 1 and [(m.start, m.end) for m in moves] == [(0, 1)]
+    assert moves[0].closest_m < cfg.link_clearance_m and "slew 50 %" in moves[0].what
+    far = Obstacles(head + grid + 30.0, down, cfg)
+    assert sweeping_moves(far, chain, q, np.ones(3, dtype=bool), cfg.max_joint_step) == (1, [])
+    # a hole between them: the move is between the reachable points on either side
+    n_long, moves = sweeping_moves(obst, chain, np.stack([a, a, b]), np.array([True, False, True]),
+                                   cfg.max_joint_step)
+    assert [(m.start, m.end) for m in moves] == [(0, 2)]
