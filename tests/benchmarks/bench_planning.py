@@ -170,11 +170,11 @@ def report_plan(name: str, plan: Plan, world: World, chain: Chain, normals: True
     print(f"  arcs with a joint step of more than {traj.max_joint_step * 100:.0f} % of a range inside them "
           f"(a reconfiguration mid-arc): {len(jumps)} of {len(plan.path.arcs)}"
           + (f" (arcs {', '.join(str(int(a)) for a in jumps)})" if len(jumps) else ""))
-    worst = min((m.closest_m for m in plan.sweeping), default=float("nan"))
+    closest = (f"closest {min(m.closest_m for m in plan.sweeping):.2f} m; " if plan.sweeping else "")
     print(f"  long moves (a joint over {traj.max_joint_step * 100:.0f} % of its range) between "
           f"consecutive reachable points: {plan.long_moves}, of which {len(plan.sweeping)} would sweep "
           f"a link or the nozzle within {traj.link_clearance_m:.2f} m of the cloud or behind the rock "
-          f"on the way (closest {worst:.2f} m; the postures themselves are checked)")
+          f"on the way ({closest}the postures themselves are checked)")
     print(f"  largest joint step between neighbours: {chain.names[j]} {step[j] * 100:.1f} % of its "
           f"range; timing: {plan.timing.times[-1] * plan.passes / 60:.1f} min for all passes, "
           f"joint speed {plan.timing.speed_ratio * 100:.0f} % / accel "
