@@ -201,7 +201,9 @@ def solve_joints(solver: IKSolver, path: SprayPath, frame: TunnelFrame, cfg: Tra
             if solved.size and _steps(chain, q[c], None) > cfg.max_joint_step:
                 # the arc reconfigures on the way (its wrist sweep ran into a limit): solved
                 # again from its far end, from the posture the sweep arrived at there, it often
-                # fits one branch, and the reconfiguration moves to the link before it
+                # fits one branch, and the reconfiguration moves to the link before it (the step
+                # where the chunk meets its neighbour is on that link, spray off, and is left
+                # out of the comparison on purpose)
                 back = slice(None, None, -1) if k > t else slice(None)
                 far = solved[-1] if k > t else solved[0]
                 r2 = solver.solve_path(P[c][back], D[c][back], seed=q[far])
@@ -252,6 +254,25 @@ class SweepingMove:
     what: str
 
 
+def _sweep_length(chain: Chain, qa: F64, qb: F64, sample_m: float) -> float:
+    """An upper bound on how far any link point travels when the joints move linearly from qa to
+    qb: Σ over joints of |Δq| × the farthest a link point can be from that joint (a revolute
+    joint moves a point at most its distance from the joint's origin per radian; that distance
+    grows at most by the telescopes' travel on the way) or 1 for a prismatic joint. (The straight
+    line between a point's two positions is no bound: a near full turn of the roll brings it back
+    where it started.)"""
+    pts, _ = link_points(chain, np.stack([qa, qb]), sample_m)
+    origins = chain.frames(np.stack([qa, qb]))[:, :, :3, 3]
+    travel = float(np.sum(np.abs(qb - qa)[chain.prismatic]))
+    length = travel
+    for j, li in enumerate(chain.joint_link):
+        if chain.prismatic[j]:
+            continue
+        reach = max(float(np.max(np.linalg.norm(pts[e] - origins[e, li], axis=1))) for e in (0, 1))
+        length += abs(float(qb[j] - qa[j])) * (reach + travel)
+    return length
+
+
 def sweeping_moves(obstacles: Obstacles, chain: Chain, q: F64, reachable: NDArray[np.bool_],
                    max_step: float) -> tuple[int, list[SweepingMove]]:
     """The long moves (a joint stepping more than ``max_step`` of its range) between consecutive
@@ -276,8 +297,7 @@ def sweeping_moves(obstacles: Obstacles, chain: Chain, q: F64, reachable: NDArra
     out = []
     for k in long:
         qa, qb = q[run[k]], q[run[k + 1]]
-        ends, _ = link_points(chain, np.stack([qa, qb]), c.link_sample_m)
-        m = max(2, int(np.ceil(np.max(np.linalg.norm(ends[1] - ends[0], axis=1)) / limit)))
+        m = max(2, int(np.ceil(_sweep_length(chain, qa, qb, c.link_sample_m) / limit)))
         f = (np.arange(m) + 0.5) / m
         tip, gap, link = obstacles.margins(chain, qa + f[:, None] * (qb - qa))
         worst = np.minimum(tip, gap)

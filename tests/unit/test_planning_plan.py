@@ -284,3 +284,24 @@ def test_a_long_move_that_would_sweep_a_link_through_an_obstacle_is_reported(
     n_long, moves = sweeping_moves(obst, chain, np.stack([a, a, b]), np.array([True, False, True]),
                                    cfg.max_joint_step)
     assert [(m.start, m.end) for m in moves] == [(0, 2)]
+
+
+def test_a_near_full_turn_of_the_roll_is_looked_at_along_its_sweep(chain: Chain, short: SprayConfig) -> None:
+    """The roll turned from −0.98π to +0.98π: the nozzle ends near where it began, but half-way it
+    is across its circle, where a small block sits; the move is reported (its postures are
+    counted by how far a link point can travel, not by the straight line between its ends)."""
+    from daemon.planning.trajectory import Obstacles, sweeping_moves
+
+    r = chain.index("roll")
+    a, b, half = chain.mid.copy(), chain.mid.copy(), chain.mid.copy()
+    a[r], b[r], half[r] = -0.98 * np.pi, 0.98 * np.pi, 0.0
+    tips = chain.nozzle(np.stack([a, half]))[0]
+    assert np.linalg.norm(tips[1] - tips[0]) > 0.25  # the nozzle swings out on the way
+    grid = np.stack(np.meshgrid(*[np.linspace(-0.05, 0.05, 3)] * 3), -1).reshape(-1, 3)
+    cfg = short.trajectory
+    obst = Obstacles(tips[1] + grid, np.tile([0.0, 0.0, -1.0], (len(grid), 1)), cfg)
+    q = np.stack([a, b])
+    tip, gap, _ = obst.margins(chain, q)
+    assert (tip > cfg.link_clearance_m).all() and (gap > cfg.link_clearance_m).all()
+    n_long, moves = sweeping_moves(obst, chain, q, np.ones(2, dtype=bool), cfg.max_joint_step)
+    assert n_long == 1 and len(moves) == 1 and "nozzle" in moves[0].what
