@@ -150,6 +150,10 @@ def deposit(samples: Samples, cells: F64, normals: F64, cfg: DepositionConfig,
     (all of them: no other pair lays anything)."""
     if len(samples.volume) == 0 or len(cells) == 0:
         return np.zeros(len(cells))
+    for name, arr in (("sample positions", samples.positions), ("spray directions", samples.directions),
+                      ("sample volumes", samples.volume), ("cells", cells), ("cell normals", normals)):
+        if not np.isfinite(arr).all():
+            raise ValueError(f"deposition: the {name} must be finite")
     # compiled (deposition_jit.py), imported on first use: numba takes ~0.5 s to import
     from daemon.planning.deposition_jit import lay
 

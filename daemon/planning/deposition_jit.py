@@ -38,17 +38,23 @@ def lay(aims: F64, pos: F64, dirs: F64, vol: F64, cells: F64, normals: F64, par:
     out = np.zeros(C)
     if K == 0 or C == 0:
         return out
-    lo = np.empty(3)
+    lo, hi = np.empty(3), np.empty(3)
+    for a in range(3):
+        lo[a], hi[a] = aims[:, a].min(), aims[:, a].max()
+    # buckets at least one radius wide (the 27 around a cell then hold every sample within it),
+    # and wider where the radius is small against the samples' spread: about one sample per
+    # bucket at most, so that memory follows the samples, not the box
+    volume = (hi[0] - lo[0] + radius) * (hi[1] - lo[1] + radius) * (hi[2] - lo[2] + radius)
+    side = max(radius, (volume / K) ** (1.0 / 3.0))
     dims = np.empty(3, dtype=np.int64)
     for a in range(3):
-        lo[a] = aims[:, a].min()
-        dims[a] = int((aims[:, a].max() - lo[a]) / radius) + 1
+        dims[a] = int((hi[a] - lo[a]) / side) + 1
     # counting sort of the samples by bucket
     key = np.empty(K, dtype=np.int64)
     for i in range(K):
         b = 0
         for a in range(3):
-            b = b * dims[a] + min(int((aims[i, a] - lo[a]) / radius), dims[a] - 1)
+            b = b * dims[a] + min(int((aims[i, a] - lo[a]) / side), dims[a] - 1)
         key[i] = b
     nb = dims[0] * dims[1] * dims[2]
     start = np.zeros(nb + 1, dtype=np.int64)
@@ -70,7 +76,7 @@ def lay(aims: F64, pos: F64, dirs: F64, vol: F64, cells: F64, normals: F64, par:
         nx, ny, nz = normals[j, 0], normals[j, 1], normals[j, 2]
         outside = False
         for a in range(3):
-            f = math.floor((cells[j, a] - lo[a]) / radius)
+            f = math.floor((cells[j, a] - lo[a]) / side)
             if f < -1 or f > dims[a]:
                 outside = True  # no bucket within one of the cell's
             cb[a] = f

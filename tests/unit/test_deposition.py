@@ -125,10 +125,16 @@ def test_sampling_a_path_keeps_its_volume_and_skips_dry_segments(cfg: Config) ->
     assert s.positions[:, 0].max() < 0.6
 
 
-def test_the_compiled_kernel_sums_every_pair_within_the_cut_off(cfg: Config) -> None:
+@pytest.mark.parametrize("narrow", [False, True])
+def test_the_compiled_kernel_sums_every_pair_within_the_cut_off(cfg: Config, narrow: bool) -> None:
     """Samples scattered over a curved patch and cells on and off it (beyond the samples' reach
-    too): each cell's thickness is the formula summed over all sample pairs by brute force."""
+    too): each cell's thickness is the formula summed over all sample pairs by brute force; also
+    for a narrow jet whose cut-off radius is small against the samples' spread (the kernel's
+    buckets then follow the samples, not the radius)."""
     dep = cfg.spray.deposition
+    if narrow:
+        dep = dep.model_copy(update={"exit_sigma_m": 0.0, "spread_half_angle_deg": 2.0,
+                                     "cutoff_sigma": 1.5})
     rng = np.random.default_rng(4)
     pos = rng.uniform([-1.0, -1.0, 0.8], [1.0, 1.0, 1.3], (300, 3))
     dirs = pos * 0.0 + [0.0, 0.0, -1.0] + rng.normal(0.0, 0.2, (300, 3))
@@ -152,11 +158,15 @@ def test_the_compiled_kernel_sums_every_pair_within_the_cut_off(cfg: Config) -> 
     cos_inc = np.clip(-np.einsum("ijk,jk->ij", v, normals) / np.sqrt(dist2), 0.0, 1.0)
     cos_proj = np.clip(-dirs @ normals.T, 0.0, 1.0)
     kept = 1.0 - np.exp(-0.5 * dep.cutoff_sigma ** 2)
-    dens = np.exp(-0.5 * rho2 / sigma ** 2) / (2 * np.pi * sigma ** 2 * kept)
+    with np.errstate(divide="ignore", invalid="ignore"):  # σ = 0 behind a narrow jet's nozzle: not used
+        dens = np.exp(-0.5 * rho2 / sigma ** 2) / (2 * np.pi * sigma ** 2 * kept)
     w = s.volume[:, None] * dens * cos_proj * retained(dep, np.broadcast_to(normals, v.shape), cos_inc)
     ref = np.sum(np.where(use, w, 0.0), axis=0)
-    assert np.count_nonzero(ref) > 50 and np.count_nonzero(ref == 0) > 50
+    assert np.count_nonzero(ref) > (5 if narrow else 50) and np.count_nonzero(ref == 0) > 50
     np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-18)
+    bad = Samples(np.vstack([pos[:-1], [np.nan, 0.0, 1.0]]), dirs, s.volume)
+    with pytest.raises(ValueError, match="sample positions must be finite"):
+        deposit(bad, cells, normals, dep, 1.0)
 
 
 def test_warm_planner_loads_the_deposition_kernel(cfg: Config, chain: Chain) -> None:
