@@ -86,7 +86,8 @@ class Obstacles:
     def goal(self, chain: Chain) -> Clearance:
         """The IK's clearance goal for ``chain`` on this cloud (built once: it thins the cloud
         again and builds its own tree, which plan_spray does on its worker thread). The links
-        keep a little more than the checked clearance, so that the check passes."""
+        keep a little more than the checked clearance (this object's ``link_clearance_m``), so
+        that the check passes."""
         if self._goal is None or self._goal[0] is not chain:
             self._goal = chain, Clearance(chain, self.rock, _CLEARANCE_BUFFER * self.cfg.link_clearance_m)
         return self._goal[1]

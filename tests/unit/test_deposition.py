@@ -169,9 +169,18 @@ def test_the_compiled_kernel_sums_every_pair_within_the_cut_off(cfg: Config, nar
         deposit(bad, cells, normals, dep, 1.0)
 
 
-def test_warm_planner_loads_the_deposition_kernel(cfg: Config, chain: Chain) -> None:
+def test_warm_planner_loads_the_deposition_kernel(cfg: Config, chain: Chain,
+                                                  monkeypatch: pytest.MonkeyPatch) -> None:
     from daemon.planning import deposition_jit
     from daemon.planning.plan import warm_planner
 
+    called: list[int] = []
+    lay = deposition_jit.lay
+
+    def spy(*args):  # type: ignore[no-untyped-def]
+        called.append(len(args[0]))
+        return lay(*args)
+
+    monkeypatch.setattr(deposition_jit, "lay", spy)
     warm_planner(IKSolver(chain, cfg.machine.ik), cfg.spray.deposition)
-    assert deposition_jit.lay.signatures
+    assert called

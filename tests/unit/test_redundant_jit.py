@@ -202,24 +202,35 @@ def test_compiled_clearance_goal_with_planes_keeps_the_task_and_clears_the_links
     assert (clear.gap(res.q[ok]) >= 0.1).all()
 
 
-def test_warm_loads_the_compiled_kernels_a_plan_uses(cfg: Config, chain: Chain) -> None:
-    """What the daemon calls at start-up: the redundant solver's and the closed form's kernels."""
+def test_warm_loads_the_compiled_kernels_a_plan_uses(cfg: Config, chain: Chain,
+                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    """What the daemon calls at start-up: the redundant solver's and the closed form's kernels,
+    the run along a path, the link samples and the rock screen are each called."""
+    from daemon.kinematics import clearance_jit, redundant_jit
+
+    called: list[str] = []
+    for module, name in ((redundant_jit, "solve_batch"), (redundant_jit, "solve_chain"),
+                         (redundant_jit, "link_samples"), (clearance_jit, "near_points")):
+        kernel = getattr(module, name)
+
+        def spy(*args, _k=kernel, _n=name):  # type: ignore[no-untyped-def]
+            called.append(_n)
+            return _k(*args)
+
+        monkeypatch.setattr(module, name, spy)
     s = IKSolver(chain, cfg.machine.ik)
     assert s.polish._jit is None and s.fixed._jit is None
     s.warm()
     assert s.polish._jit is not None and s.fixed._jit is not None
-    from daemon.kinematics import clearance_jit, redundant_jit
-
-    for kernel in (redundant_jit.solve_batch, redundant_jit.solve_chain, redundant_jit.link_samples,
-                   clearance_jit.near_points):
-        assert kernel.signatures, kernel
+    assert set(called) == {"solve_batch", "solve_chain", "link_samples", "near_points"}
 
 
 def test_chained_solve_matches_one_solve_per_target_and_stops_at_the_first_miss(
         solver: IKSolver, chain: Chain) -> None:
     """The kernel's run along a path (each target from the last solution) equals the numpy
-    solver called target by target from the last solution, whole turns included, and stops
-    where a target cannot be reached."""
+    solver called target by target from the last solution, and stops where a target cannot be
+    reached. (Whole turns are not exercised: no joint of the reference chain spans more than
+    2π, so a turn is never within the limits.)"""
     rng = np.random.default_rng(11)
     q0 = chain.mid + rng.uniform(-0.2, 0.2, chain.n) * chain.range
     path = q0 + np.linspace(0.0, 1.0, 40)[:, None] * rng.uniform(-0.15, 0.15, chain.n) * chain.range
