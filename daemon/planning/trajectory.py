@@ -295,14 +295,20 @@ def sweeping_moves(obstacles: Obstacles, chain: Chain, q: F64, reachable: NDArra
     c = obstacles.cfg
     limit = c.link_clearance_m
     names = [lk.name for lk in chain.links]
-    out = []
-    for k in long:
-        qa, qb = q[run[k]], q[run[k + 1]]
-        m = max(2, int(np.ceil(_sweep_length(chain, qa, qb, c.link_sample_m) / limit)))
-        f = (np.arange(m) + 0.5) / m
-        tip, gap, link = obstacles.margins(chain, qa + f[:, None] * (qb - qa))
-        worst = np.minimum(tip, gap)
-        s_ = int(np.argmin(worst))
+    out: list[SweepingMove] = []
+    if long.size == 0:
+        return 0, out
+    # every long move's postures in one batch
+    m = np.array([max(2, int(np.ceil(_sweep_length(chain, q[run[k]], q[run[k + 1]], c.link_sample_m)
+                                     / limit))) for k in long])
+    which = np.repeat(np.arange(long.size), m)
+    f = (np.arange(which.size) - np.concatenate([[0], np.cumsum(m)[:-1]])[which] + 0.5) / m[which]
+    qa, qb = q[run[long]], q[run[long + 1]]
+    tip, gap, link = obstacles.margins(chain, qa[which] + f[:, None] * (qb - qa)[which])
+    worst = np.minimum(tip, gap)
+    for g, k in enumerate(long):
+        rows = np.flatnonzero(which == g)
+        s_ = int(rows[np.argmin(worst[rows])])
         if worst[s_] >= limit:
             continue
         j = int(np.argmax(rel[k]))
