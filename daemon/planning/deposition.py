@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 
 from daemon.kinematics.geometry import unit
 from daemon.planning.settings import DepositionConfig, PathConfig
-from daemon.planning.surface import F64
+from daemon.planning.surface import F64, PlanningError
 
 _FWHM = 2.0 * np.sqrt(2.0 * np.log(2.0))
 _PARALLEL_CELLS = 2000  # fewer cells than this per thread are laid on one
@@ -153,7 +153,7 @@ def deposit(samples: Samples, cells: F64, normals: F64, cfg: DepositionConfig,
     for name, arr in (("sample positions", samples.positions), ("spray directions", samples.directions),
                       ("sample volumes", samples.volume), ("cells", cells), ("cell normals", normals)):
         if not np.isfinite(arr).all():
-            raise ValueError(f"deposition: the {name} must be finite")
+            raise PlanningError(f"deposition: the {name} must be finite")
     # compiled (deposition_jit.py), imported on first use: numba takes ~0.5 s to import
     from daemon.planning.deposition_jit import lay
 

@@ -323,10 +323,13 @@ class SurfaceGrid:
         return self.count > 0
 
     def mask(self, region: Region) -> Mask:
-        """Cells of the target: with points, inside the stations, high enough over the floor."""
+        """Cells of the target: with points, inside the stations, high enough over the floor,
+        with a known footprint normal (a cell whose points are too few and too far from others
+        for a footprint fit, found on a full 1.2 M-point scan, cannot be sprayed at an angle nor
+        have its layer predicted)."""
         s = self.stations[:, None]
         return (self.has_data & (s >= region.start) & (s <= region.end)
-                & (self.height >= region.min_height))
+                & (self.height >= region.min_height) & np.isfinite(self.normal[..., 0]))
 
     def _bilinear(self, values: F64, s: F64, a: F64) -> F64:
         """values (S, A, ...) at (s, a); NaN outside the grid or next to an empty cell."""

@@ -113,3 +113,19 @@ def test_a_missing_strip_is_bridged_by_both_sides(rock: TargetSurface) -> None:
     assert bridged < 1.3
     assert bridged < 0.8 * np.percentile(_normal_error(one_sided, rock, strip), 95)
     assert np.max(np.abs(g.smooth[strip] - full.smooth[strip])) < 0.01
+
+
+def test_a_lone_return_far_from_the_rest_is_no_target_cell(rock: TargetSurface) -> None:
+    """A wall seen only in a few scattered returns (as a full scan sees the edges of its view):
+    cells with too little rock around them for a footprint fit have no normal, and the target
+    mask leaves them out (the deposition cannot lay concrete on a cell without one)."""
+    from daemon.planning.surface import Region
+
+    keep = (rock.station < 9.5) | (np.arange(len(rock.station)) % 997 == 0)
+    sparse = rock.select(keep)
+    g = build_grid(sparse, (8.5, 11.5), 0.05, 0.03, 0.15)
+    mask = g.mask(Region(8.5, 11.5, 0.0))
+    lone = g.has_data & ~np.isfinite(g.normal[..., 0])
+    assert lone.any()  # such cells exist in the grid
+    assert not (mask & lone).any() and np.isfinite(g.normal[mask]).all()
+    assert mask[g.stations < 9.4].any()  # the densely seen rock is still a target
