@@ -133,7 +133,7 @@ class Clearance:
 
     def __init__(self, chain: Chain, rock: RockCloud, margin_m: float, sample_m: float = 0.25,
                  voxel_m: float = 0.1):
-        """``rock``: the cloud, thinned again to ``voxel_m`` here (its distance grid is shared)."""
+        """``rock``: the cloud, thinned again to ``voxel_m`` here (its occupancy grid is shared)."""
         if margin_m <= 0:
             raise ValueError(f"clearance margin must be positive, got {margin_m}")
         # a sample farther than this from every rock point counts as clear, even behind the rock:
