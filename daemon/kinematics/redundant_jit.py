@@ -4,8 +4,8 @@ another.
 :func:`solve_batch` is ``RedundantIK.solve`` for 5-D targets without a clearance goal (the
 least-motion polish, the smoothing's put-back); :func:`solve_chain` is the path solver's
 point-by-point refinement in one call (each target from the last solution); :func:`iterate` with
-planes is the clearance goal; :func:`link_samples` the clearance goal's points along the links;
-iteration by iteration the same maths: task Jacobian in joint-range units, damped least squares
+planes is the clearance goal; :func:`link_samples` the clearance goal's points along the links.
+The solves follow the numpy solver iteration by iteration, the same maths: task Jacobian in joint-range units, damped least squares
 with the damping reduced once the null-space goals stop, null-space gradient of mid-range, seed,
 swing-near-zero, limit and wrist goals, joints that would cross a limit taken out of the step, the
 step scaled to the per-iteration limit, the stall test every 25 iterations
