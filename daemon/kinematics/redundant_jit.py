@@ -5,10 +5,11 @@ another.
 least-motion polish, the smoothing's put-back); :func:`solve_chain` is the path solver's
 point-by-point refinement in one call (each target from the last solution); :func:`iterate` with
 planes is the clearance goal; :func:`link_samples` the clearance goal's points along the links.
-The solves follow the numpy solver iteration by iteration, the same maths: task Jacobian in joint-range units, damped least squares
-with the damping reduced once the null-space goals stop, null-space gradient of mid-range, seed,
-swing-near-zero, limit and wrist goals, joints that would cross a limit taken out of the step, the
-step scaled to the per-iteration limit, the stall test every 25 iterations
+The solves follow the numpy solver iteration by iteration, the same maths: task Jacobian in
+joint-range units, damped least squares with the damping reduced once the null-space goals stop,
+null-space gradient of mid-range, seed, swing-near-zero, limit and wrist goals, joints that would
+cross a limit taken out of the step, the step scaled to the per-iteration limit, the stall test
+every 25 iterations
 (tests/unit/test_redundant_jit.py checks both against each other). numpy pays its per-call cost on
 ~60 small array operations per iteration whatever the batch size (~0.1 ms per iteration for one
 target); compiled, one iteration of one target is about a microsecond.

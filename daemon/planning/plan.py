@@ -350,7 +350,7 @@ def plan_spray(surface: TargetSurface, solver: IKSolver, cfg: SprayConfig,
         reason[idx[~clear]] = np.array(why, dtype=object)[~clear]
         reachable[idx[~clear]] = False
     long_moves, sweeping = (0, []) if obstacles is None else sweeping_moves(
-        obstacles, solver.chain, joints.q, reachable, cfg.trajectory.max_joint_step)
+        obstacles, solver.chain, joints.q, reachable, cfg.trajectory.max_joint_step, seed)
     step("clearance")
     timing, predicted, stats = lay_layer(geo, sched, joints.q, reachable, solver.chain, cfg, step)
     return Plan(geo.region, sched, geo.path, joints, reachable, list(reason), timing, geo.grid,

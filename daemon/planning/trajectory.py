@@ -245,8 +245,9 @@ def solve_joints(solver: IKSolver, path: SprayPath, frame: TunnelFrame, cfg: Tra
 
 @dataclass(frozen=True)
 class SweepingMove:
-    """A move between consecutive reachable points (``start`` → ``end``, path indices) that
-    would sweep the boom within the link clearance of the cloud on the way."""
+    """A move between consecutive reachable points (``start`` → ``end``, path indices; ``start``
+    −1: the approach from the boom's posture when planned) that would sweep the boom within the
+    link clearance of the cloud on the way."""
 
     start: int
     end: int
@@ -275,7 +276,7 @@ def _sweep_length(chain: Chain, qa: F64, qb: F64, sample_m: float) -> float:
 
 
 def sweeping_moves(obstacles: Obstacles, chain: Chain, q: F64, reachable: NDArray[np.bool_],
-                   max_step: float) -> tuple[int, list[SweepingMove]]:
+                   max_step: float, start: F64 | None = None) -> tuple[int, list[SweepingMove]]:
     """The long moves (a joint stepping more than ``max_step`` of its range) between consecutive
     reachable points, and those of them that would sweep a link or the nozzle within
     ``link_clearance_m`` of the cloud or behind the rock on the way.
@@ -286,8 +287,14 @@ def sweeping_moves(obstacles: Obstacles, chain: Chain, q: F64, reachable: NDArra
     at postures interpolated in joint space (the executed spline runs close to that line between
     two knots), so many that no link point moves more than the link clearance between two.
     Planning a detour for such a reconfiguration (a retreat and approach) is not done yet: they
-    are reported, for the operator to see before spraying."""
+    are reported, for the operator to see before spraying. ``start``: the boom's joints now; the
+    approach from there to the first point is looked at too (index −1 in the report)."""
     run = np.flatnonzero(reachable)
+    q = np.asarray(q, dtype=float)
+    if start is not None and len(run):
+        # the approach: the boom's posture now as point −1 (q[-1] is then that posture)
+        q = np.vstack([q, np.asarray(start, dtype=float)[None]])
+        run = np.concatenate([[len(q) - 1], run])
     if len(run) < 2:
         return 0, []
     rel = np.abs(np.diff(q[run], axis=0)) / chain.range
@@ -315,8 +322,11 @@ def sweeping_moves(obstacles: Obstacles, chain: Chain, q: F64, reachable: NDArra
         what = (f"the nozzle {tip[s_]:.2f} m from the cloud" if tip[s_] <= gap[s_]
                 else f"link {names[link[s_]]} {abs(gap[s_]):.2f} m "
                      f"{'behind the rock surface' if gap[s_] < 0 else 'from the rock'}")
-        out.append(SweepingMove(int(run[k]), int(run[k + 1]), float(rel[k, j]), float(worst[s_]),
-                                f"the move from point {run[k]} to {run[k + 1]} ({chain.names[j]} "
+        approach = start is not None and k == 0
+        src = -1 if approach else int(run[k])
+        origin = "the boom's posture now" if approach else f"point {run[k]}"
+        out.append(SweepingMove(src, int(run[k + 1]), float(rel[k, j]), float(worst[s_]),
+                                f"the move from {origin} to point {run[k + 1]} ({chain.names[j]} "
                                 f"{rel[k, j] * 100:.0f} % of its range) would sweep {what}"))
     return len(long), out
 

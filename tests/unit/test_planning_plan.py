@@ -305,3 +305,22 @@ def test_a_near_full_turn_of_the_roll_is_looked_at_along_its_sweep(chain: Chain,
     assert (tip > cfg.link_clearance_m).all() and (gap > cfg.link_clearance_m).all()
     n_long, moves = sweeping_moves(obst, chain, q, np.ones(2, dtype=bool), cfg.max_joint_step)
     assert n_long == 1 and len(moves) == 1 and "nozzle" in moves[0].what
+
+
+def test_the_approach_from_the_boom_now_is_looked_at_too(chain: Chain, short: SprayConfig) -> None:
+    """With the boom's joints now given, the approach to the first point is a move like any other:
+    reported (from point −1) when it would sweep the boom through the block half-way."""
+    from daemon.planning.trajectory import Obstacles, sweeping_moves
+
+    a = chain.mid.copy()
+    b = a.copy()
+    b[chain.index("slew")] += 0.5 * chain.range[chain.index("slew")]
+    head = chain.frames(0.5 * (a + b))[5, :3, 3]
+    grid = np.stack(np.meshgrid(*[np.linspace(-0.15, 0.15, 7)] * 3), -1).reshape(-1, 3)
+    cfg = short.trajectory
+    obst = Obstacles(head + grid, np.tile([0.0, 0.0, -1.0], (len(grid), 1)), cfg)
+    q = np.stack([b, b + 0.01 * chain.range])
+    assert sweeping_moves(obst, chain, q, np.ones(2, dtype=bool), cfg.max_joint_step) == (0, [])
+    n_long, moves = sweeping_moves(obst, chain, q, np.ones(2, dtype=bool), cfg.max_joint_step, start=a)
+    assert n_long == 1 and [(m.start, m.end) for m in moves] == [(-1, 0)]
+    assert moves[0].what.startswith("the move from the boom's posture now to point 0")
