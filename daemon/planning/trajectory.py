@@ -256,23 +256,28 @@ class SweepingMove:
     what: str
 
 
-def _sweep_length(chain: Chain, qa: F64, qb: F64, sample_m: float) -> float:
-    """An upper bound on how far any link point travels when the joints move linearly from qa to
-    qb: Σ over joints of |Δq| × the farthest a link point can be from that joint (a revolute
-    joint moves a point at most its distance from the joint's origin per radian; that distance
-    grows at most by the telescopes' travel on the way) or 1 for a prismatic joint. (The straight
-    line between a point's two positions is no bound: a near full turn of the roll brings it back
-    where it started.)"""
-    pts, _ = link_points(chain, np.stack([qa, qb]), sample_m)
-    origins = chain.frames(np.stack([qa, qb]))[:, :, :3, 3]
-    travel = float(np.sum(np.abs(qb - qa)[chain.prismatic]))
-    length = travel
-    for j, li in enumerate(chain.joint_link):
-        if chain.prismatic[j]:
-            continue
-        reach = max(float(np.max(np.linalg.norm(pts[e] - origins[e, li], axis=1))) for e in (0, 1))
-        length += abs(float(qb[j] - qa[j])) * (reach + travel)
-    return length
+def _sweep_postures(chain: Chain, qa: F64, qb: F64, limit: float, sample_m: float
+                    ) -> tuple[NDArray[np.int64], F64]:
+    """(move, fraction) of postures along each joint-space move qa[k] → qb[k] (K, n): at least
+    one every π/8 of any revolute joint's turn, then intervals halved until no link point moves
+    more than ``limit`` between two consecutive postures of a move (the chord is then within a
+    few per cent of the arc: a near full turn of the roll is looked at along its circle)."""
+    d = np.abs(qb - qa)
+    turn = np.max(np.where(chain.revolute, d, 0.0), axis=1)
+    m0 = np.maximum(2, np.ceil(turn / (np.pi / 8))).astype(np.int64)
+    which = np.repeat(np.arange(len(qa)), m0 + 1)
+    f = np.concatenate([np.linspace(0.0, 1.0, k + 1) for k in m0])
+    for _ in range(16):
+        pts, _ = link_points(chain, qa[which] + f[:, None] * (qb - qa)[which], sample_m)
+        chord = np.max(np.linalg.norm(np.diff(pts, axis=0), axis=2), axis=1)
+        split = (which[1:] == which[:-1]) & (chord > limit)
+        if not split.any():
+            break
+        f = np.concatenate([f, 0.5 * (f[:-1] + f[1:])[split]])
+        which = np.concatenate([which, which[:-1][split]])
+        order = np.lexsort((f, which))
+        which, f = which[order], f[order]
+    return which, f
 
 
 def sweeping_moves(obstacles: Obstacles, chain: Chain, q: F64, reachable: NDArray[np.bool_],
@@ -285,7 +290,8 @@ def sweeping_moves(obstacles: Obstacles, chain: Chain, q: F64, reachable: NDArra
     the joints step far (next to a hole, where the clearance goal has bent the boom into another
     posture family) the move can swing a link through an obstacle. Each long move is looked at
     at postures interpolated in joint space (the executed spline runs close to that line between
-    two knots), so many that no link point moves more than the link clearance between two.
+    two knots), so many that no link point moves more than the link clearance between two
+    (``_sweep_postures``).
     Planning a detour for such a reconfiguration (a retreat and approach) is not done yet: they
     are reported, for the operator to see before spraying. ``start``: the boom's joints now; the
     approach from there to the first point is looked at too (index −1 in the report)."""
@@ -306,11 +312,8 @@ def sweeping_moves(obstacles: Obstacles, chain: Chain, q: F64, reachable: NDArra
     if long.size == 0:
         return 0, out
     # every long move's postures in one batch
-    m = np.array([max(2, int(np.ceil(_sweep_length(chain, q[run[k]], q[run[k + 1]], c.link_sample_m)
-                                     / limit))) for k in long])
-    which = np.repeat(np.arange(long.size), m)
-    f = (np.arange(which.size) - np.concatenate([[0], np.cumsum(m)[:-1]])[which] + 0.5) / m[which]
     qa, qb = q[run[long]], q[run[long + 1]]
+    which, f = _sweep_postures(chain, qa, qb, limit, c.link_sample_m)
     tip, gap, link = obstacles.margins(chain, qa[which] + f[:, None] * (qb - qa)[which])
     worst = np.minimum(tip, gap)
     for g, k in enumerate(long):
