@@ -3,6 +3,8 @@ predicted layer, continuity, limits, holes with reasons, deficits only, bad inpu
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import open3d as o3d
 import pytest
@@ -324,3 +326,42 @@ def test_the_approach_from_the_boom_now_is_looked_at_too(chain: Chain, short: Sp
     n_long, moves = sweeping_moves(obst, chain, q, np.ones(2, dtype=bool), cfg.max_joint_step, start=a)
     assert n_long == 1 and [(m.start, m.end) for m in moves] == [(-1, 0)]
     assert moves[0].what.startswith("the move from the boom's posture now to point 0")
+
+
+def test_an_arc_left_with_a_jump_is_solved_again_from_its_far_end(
+        surface: TargetSurface, short: SprayConfig, chain: Chain, cfg: Config,
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every arc but the template goes to the path solver (the batch is made to fail), whose
+    first answer for each is given a jump half-way; the solve from the arc's far end has none
+    and is taken instead: no arc keeps the jump."""
+    from daemon.kinematics.solve import PathResult
+    from daemon.planning.plan import plan_geometry
+    from daemon.planning.trajectory import _chunks, solve_joints
+
+    geo = plan_geometry(surface, short)
+    solver = IKSolver(chain, cfg.machine.ik)
+    real_polish, real_path = solver.polish.solve, solver.solve_path
+    calls: list[int] = []
+
+    def failing_polish(P, D, seeds, *a, **k):  # type: ignore[no-untyped-def]
+        res = real_polish(P, D, seeds, *a, **k)
+        return replace(res, converged=np.zeros_like(res.converged)) if len(P) > 30 else res
+
+    def jumpy_path(P, D, *a, **k):  # type: ignore[no-untyped-def]
+        res = real_path(P, D, *a, **k)
+        calls.append(len(P))
+        if len(calls) % 2 == 0 and len(calls) > 1:  # each arc's first answer (the template is call 1)
+            q = res.q.copy()
+            q[len(q) // 2:, chain.index("roll")] += 0.5 * chain.range[chain.index("roll")]
+            return PathResult(q, res.reachable, res.reason, res.max_step, res.conditioning)
+        return res
+
+    monkeypatch.setattr(solver.polish, "solve", failing_polish)
+    monkeypatch.setattr(solver, "solve_path", jumpy_path)
+    jp = solve_joints(solver, geo.path, geo.grid.frame, short.trajectory)
+    arcs = _chunks(geo.path.arc)
+    assert len(calls) >= 3  # the template, then a first answer and a re-solve per arc
+    for c in arcs:
+        good = c[~np.isnan(jp.q[c, 0])]
+        step = np.max(np.abs(np.diff(jp.q[good], axis=0)) / chain.range) if len(good) > 1 else 0.0
+        assert step < 0.4  # the injected jump (half the roll's range) is gone
