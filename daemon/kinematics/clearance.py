@@ -183,6 +183,17 @@ class Clearance:
         arr, _ = self.chain.as_batch(q)
         return np.min(self._signed(self._samples(arr))[0], axis=0)
 
+    def path_gap(self, q: F64, gap: F64 | None = None) -> F64:
+        """Each row's clearance for joint rows q (N, n) of a path, inf for NaN rows (holes);
+        ``gap``: the rows' clearance already known (copied, not measured again)."""
+        if gap is not None:
+            return np.array(gap, dtype=float, copy=True)
+        ok = ~np.isnan(q[:, 0])
+        out = np.full(len(q), np.inf)
+        if ok.any():
+            out[ok] = self.gap(q[ok])
+        return out
+
     def planes(self, q: ArrayLike) -> tuple[F64, F64, F64]:
         """For postures q: each link sample (S, N, 3), its nearest rock point (S, N, 3) and that
         point's inward normal (S, N, 3), zero where no rock point is within the bound (the sample

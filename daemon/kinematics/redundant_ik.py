@@ -318,11 +318,13 @@ class RedundantIK:
         S = len(clearance.seg)
         seg = np.ascontiguousarray(clearance.seg, dtype=np.int64)
         frac = np.ascontiguousarray(clearance.frac, dtype=float)
+        # each target's samples' planes; a round overwrites the rows of the targets it advances
+        # (the others are done and the kernel does not read theirs)
+        ref, foot, nrm = (np.zeros((n, S, 3)) for _ in range(3))
         for _ in range(end):  # each round advances every active target by at least one iteration
             act = np.flatnonzero(~done & (iters < end))
             if act.size == 0:
                 break
-            ref, foot, nrm = (np.zeros((n, S, 3)) for _ in range(3))
             r_a, f_a, n_a = clearance.planes(q[act])
             ref[act], foot[act], nrm[act] = (a.transpose(1, 0, 2) for a in (r_a, f_a, n_a))
             rj.iterate(P, X, seed_c, q, done, iters, window, best, since, end, foot, nrm, ref, goal,

@@ -336,13 +336,8 @@ class IKSolver:
         kept where it converged and is clearer. ``gap``: each row's clearance if known. Returns
         the joints and each row's clearance after (inf for NaN rows)."""
         q = np.array(q_path, dtype=float, copy=True)
-        ok = np.flatnonzero(~np.isnan(q[:, 0]))
-        if gap is None:
-            gap = np.full(len(q), np.inf)
-            gap[ok] = clearance.gap(q[ok])
-        else:
-            gap = np.array(gap, dtype=float, copy=True)
-        near = ok[gap[ok] < clearance.margin]
+        gap = clearance.path_gap(q, gap)
+        near = np.flatnonzero(gap < clearance.margin)
         if near.size:
             res = self.redundant.solve(P[near], D[near], q[near], clearance=clearance)
             new_gap = clearance.gap(res.q)

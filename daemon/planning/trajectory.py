@@ -73,6 +73,13 @@ def _steps(chain: Chain, q: F64, prev: F64 | None) -> float:
     return float(np.max(np.abs(np.diff(full, axis=0)) / chain.range))
 
 
+def _link_gap(name: str, gap: float, verb: str = "") -> str:
+    """'tilt is 0.05 m from the rock' / 'tilt 0.20 m behind the rock surface' for a link's
+    signed clearance."""
+    where = "behind the rock surface" if gap < 0 else "from the rock"
+    return f"{name} {verb + ' ' if verb else ''}{abs(gap):.2f} m {where}"
+
+
 class Obstacles:
     """The cleaned cloud as obstacles: a KD-tree of it (voxel-thinned to ``voxel_m``) with inward
     normals, and the clearance of the nozzle and of points sampled along the boom's links."""
@@ -125,8 +132,7 @@ class Obstacles:
                 reason[i] = (f"clearance: the nozzle is {tip[i]:.2f} m from the cloud (minimum "
                              f"{c.nozzle_clearance_m:.2f} m)")
             else:
-                where = "behind the rock surface" if gap[i] < 0 else "from the rock"
-                reason[i] = (f"clearance: link {names[link[i]]} is {abs(gap[i]):.2f} m {where} "
+                reason[i] = (f"clearance: link {_link_gap(names[link[i]], gap[i], 'is')} "
                              f"(minimum {c.link_clearance_m:.2f} m)")
         return clear, list(reason)
 
@@ -216,8 +222,7 @@ def solve_joints(solver: IKSolver, path: SprayPath, frame: TunnelFrame, cfg: Tra
         q = solver.smooth_path(P, D, q)
         if clear is not None and obstacles is not None:
             ok = ~np.isnan(q[:, 0])
-            gap = np.full(n, np.inf)
-            gap[ok] = clear.gap(q[ok])
+            gap = clear.path_gap(q)
             # a target the nozzle itself cannot reach clear of the cloud (under the duct, beside
             # a person) is a hole whatever the links do: no posture is searched for it
             fixable = obstacles.rock.nearest(P)[0] >= cfg.nozzle_clearance_m
@@ -323,8 +328,7 @@ def sweeping_moves(obstacles: Obstacles, chain: Chain, q: F64, reachable: NDArra
             continue
         j = int(np.argmax(rel[k]))
         what = (f"the nozzle {tip[s_]:.2f} m from the cloud" if tip[s_] <= gap[s_]
-                else f"link {names[link[s_]]} {abs(gap[s_]):.2f} m "
-                     f"{'behind the rock surface' if gap[s_] < 0 else 'from the rock'}")
+                else f"link {_link_gap(names[link[s_]], gap[s_])}")
         approach = start is not None and k == 0
         src = -1 if approach else int(run[k])
         origin = "the boom's posture now" if approach else f"point {run[k]}"
@@ -349,11 +353,7 @@ def _clear_from_neighbours(solver: IKSolver, P: F64, D: F64, q_path: F64,
     solving again (default all)."""
     q = np.array(q_path, dtype=float, copy=True)
     ok = ~np.isnan(q[:, 0])
-    if gap is None:
-        gap = np.full(len(q), np.inf)
-        gap[ok] = clear.gap(q[ok])
-    else:
-        gap = np.array(gap, dtype=float, copy=True)
+    gap = clear.path_gap(q, gap)
     worth = np.ones(len(q), dtype=bool) if fixable is None else fixable
     for _ in range(rounds):
         fails = ok & (gap < limit_m)

@@ -20,7 +20,7 @@ from daemon.planning.sources import surface_from_truth
 from daemon.planning.surface import PlanningError, TargetSurface
 from drivers.lidar.scan import LABEL
 from drivers.sim.world import World
-from tests.unit.test_planning_scene import spray, world
+from tests.unit.test_planning_scene import bridge_spy, cube, spray, world
 
 
 @pytest.fixture(scope="module")
@@ -130,8 +130,7 @@ def test_the_boom_bends_around_an_obstacle_next_to_it(
     """Something next to the main boom's head (a pipe: an obstacle, not to be sprayed): the
     IK's clearance goal moves the boom off it while the nozzle stays on its targets."""
     elbow = chain.frames(plan.joints.q[40:43])[:, 5, :3, 3]  # the main boom's head
-    grid = np.stack(np.meshgrid(*[np.linspace(-0.02, 0.02, 3)] * 3), -1).reshape(-1, 3)
-    extra = (elbow[:, None, :] + np.array([0.0, 0.0, 0.06]) + grid[None]).reshape(-1, 3)
+    extra = cube(elbow + np.array([0.0, 0.0, 0.06]), 0.02, 3)
     cfg = spray(short, trajectory={"clearance": True})
     p = plan_spray(_with_extra(surface, extra), solver, cfg)
     assert p.reachable[40:43].all()
@@ -146,8 +145,7 @@ def test_postures_too_close_to_an_obstacle_become_holes_with_a_reason(
     no posture helps, so those points stay in the plan, unreachable, with the reason, and the
     map shows less there."""
     tip = plan.path.positions[40:43]
-    grid = np.stack(np.meshgrid(*[np.linspace(-0.02, 0.02, 3)] * 3), -1).reshape(-1, 3)
-    extra = (tip[:, None, :] + np.array([0.0, 0.0, 0.15]) + grid[None]).reshape(-1, 3)
+    extra = cube(tip + np.array([0.0, 0.0, 0.15]), 0.02, 3)
     p = plan_spray(_with_extra(surface, extra), solver, spray(short, trajectory={"clearance": True}))
     # every point is either reachable or says why not
     assert all((r is None) == ok for r, ok in zip(p.reason, p.reachable, strict=True))
@@ -198,8 +196,7 @@ def test_postures_through_an_obstacle_are_solved_again_from_clear_neighbours(
 
     P, D, q = plan.path.positions, plan.path.directions, plan.joints.q
     heads = chain.frames(q[40:43])[:, 5, :3, 3]
-    grid = np.stack(np.meshgrid(*[np.linspace(-0.1, 0.1, 5)] * 3), -1).reshape(-1, 3)
-    block = (heads[:, None, :] + grid[None]).reshape(-1, 3)
+    block = cube(heads, 0.1, 5)
     clear = Clearance(chain, RockCloud(block, np.tile([0.0, 0.0, -1.0], (len(block), 1)), 0.02, 0.5), 0.125,
                       voxel_m=0.02)
     before = clear.gap(q)
@@ -248,14 +245,7 @@ def test_the_configured_bridge_reaches_the_surface_grid(surface: TargetSurface, 
     """[path] bridge_m is what the planner's surface grid is built with (not its default)."""
     import daemon.planning.plan as planning
 
-    seen: list[float | None] = []
-    build = planning.build_grid
-
-    def spy(*args, **kwargs):  # type: ignore[no-untyped-def]
-        seen.append(args[6] if len(args) > 6 else kwargs.get("bridge_m"))
-        return build(*args, **kwargs)
-
-    monkeypatch.setattr(planning, "build_grid", spy)
+    seen = bridge_spy(monkeypatch, planning)
     planning.plan_geometry(surface, spray(short, path={"bridge_m": 0.37}))
     assert seen == [0.37]
 
@@ -272,15 +262,15 @@ def test_a_long_move_that_would_sweep_a_link_through_an_obstacle_is_reported(
     b[chain.index("slew")] += 0.5 * chain.range[chain.index("slew")]
     q = np.stack([a, b, b + 0.01 * chain.range])
     head = chain.frames(0.5 * (a + b))[5, :3, 3]
-    grid = np.stack(np.meshgrid(*[np.linspace(-0.15, 0.15, 7)] * 3), -1).reshape(-1, 3)
-    down = np.tile([0.0, 0.0, -1.0], (len(grid), 1))
+    block = cube(head, 0.15, 7)
+    down = np.tile([0.0, 0.0, -1.0], (len(block), 1))
     cfg = short.trajectory
-    obst = Obstacles(head + grid, down, cfg)
+    obst = Obstacles(block, down, cfg)
     assert obst.check(chain, q)[0].all()  # each posture is clear: only the move between is not
     n_long, moves = sweeping_moves(obst, chain, q, np.ones(3, dtype=bool), cfg.max_joint_step)
     assert n_long == 1 and [(m.start, m.end) for m in moves] == [(0, 1)]
     assert moves[0].closest_m < cfg.link_clearance_m and "slew 50 %" in moves[0].what
-    far = Obstacles(head + grid + 30.0, down, cfg)
+    far = Obstacles(block + 30.0, down, cfg)
     assert sweeping_moves(far, chain, q, np.ones(3, dtype=bool), cfg.max_joint_step) == (1, [])
     # a hole between them: the move is between the reachable points on either side
     n_long, moves = sweeping_moves(obst, chain, np.stack([a, a, b]), np.array([True, False, True]),
@@ -299,9 +289,9 @@ def test_a_near_full_turn_of_the_roll_is_looked_at_along_its_sweep(chain: Chain,
     a[r], b[r], half[r] = -0.98 * np.pi, 0.98 * np.pi, 0.0
     tips = chain.nozzle(np.stack([a, half]))[0]
     assert np.linalg.norm(tips[1] - tips[0]) > 0.25  # the nozzle swings out on the way
-    grid = np.stack(np.meshgrid(*[np.linspace(-0.05, 0.05, 3)] * 3), -1).reshape(-1, 3)
+    block = cube(tips[1], 0.05, 3)
     cfg = short.trajectory
-    obst = Obstacles(tips[1] + grid, np.tile([0.0, 0.0, -1.0], (len(grid), 1)), cfg)
+    obst = Obstacles(block, np.tile([0.0, 0.0, -1.0], (len(block), 1)), cfg)
     q = np.stack([a, b])
     tip, gap, _ = obst.margins(chain, q)
     assert (tip > cfg.link_clearance_m).all() and (gap > cfg.link_clearance_m).all()
@@ -318,9 +308,9 @@ def test_the_approach_from_the_boom_now_is_looked_at_too(chain: Chain, short: Sp
     b = a.copy()
     b[chain.index("slew")] += 0.5 * chain.range[chain.index("slew")]
     head = chain.frames(0.5 * (a + b))[5, :3, 3]
-    grid = np.stack(np.meshgrid(*[np.linspace(-0.15, 0.15, 7)] * 3), -1).reshape(-1, 3)
+    block = cube(head, 0.15, 7)
     cfg = short.trajectory
-    obst = Obstacles(head + grid, np.tile([0.0, 0.0, -1.0], (len(grid), 1)), cfg)
+    obst = Obstacles(block, np.tile([0.0, 0.0, -1.0], (len(block), 1)), cfg)
     q = np.stack([b, b + 0.01 * chain.range])
     assert sweeping_moves(obst, chain, q, np.ones(2, dtype=bool), cfg.max_joint_step) == (0, [])
     n_long, moves = sweeping_moves(obst, chain, q, np.ones(2, dtype=bool), cfg.max_joint_step, start=a)

@@ -44,6 +44,27 @@ def spray(cfg: SprayConfig, **sections: dict[str, Any]) -> SprayConfig:
                                   for name, values in sections.items()})
 
 
+def bridge_spy(monkeypatch: pytest.MonkeyPatch, module: Any) -> list[float | None]:
+    """The ``bridge_m`` of every build_grid call made through ``module`` (the grid is still built)."""
+    seen: list[float | None] = []
+    build = module.build_grid
+
+    def spy(*args: Any, **kwargs: Any) -> Any:
+        seen.append(args[6] if len(args) > 6 else kwargs.get("bridge_m"))
+        return build(*args, **kwargs)
+
+    monkeypatch.setattr(module, "build_grid", spy)
+    return seen
+
+
+def cube(centres: np.ndarray, half_m: float, n: int) -> np.ndarray:
+    """n × n × n lattices of points filling cubes of half-side ``half_m`` about each centre (3,) or
+    (K, 3), all in one (K·n³, 3) array: small solid obstacles."""
+    side = np.linspace(-half_m, half_m, n)
+    lattice = np.stack(np.meshgrid(side, side, side), -1).reshape(-1, 3)
+    return (np.asarray(centres, dtype=float).reshape(-1, 1, 3) + lattice).reshape(-1, 3)
+
+
 @pytest.fixture(scope="module")
 def smooth(cfg: Config) -> World:
     return world(cfg, rough=False)

@@ -11,7 +11,7 @@ from daemon.planning.sources import surface_from_truth
 from daemon.planning.surface import PlanningError, TargetSurface
 from daemon.planning.thickness import measure_thickness, required_from_json
 from drivers.sim.world import World
-from tests.unit.test_planning_scene import spray, world
+from tests.unit.test_planning_scene import bridge_spy, spray, world
 
 
 @pytest.fixture(scope="module")
@@ -84,14 +84,7 @@ def test_the_measurement_grid_uses_the_configured_bridge(rough: World, before: T
                                                          monkeypatch: pytest.MonkeyPatch) -> None:
     import daemon.planning.thickness as thickness
 
-    seen: list[float | None] = []
-    build = thickness.build_grid
-
-    def spy(*args, **kwargs):  # type: ignore[no-untyped-def]
-        seen.append(args[6] if len(args) > 6 else kwargs.get("bridge_m"))
-        return build(*args, **kwargs)
-
-    monkeypatch.setattr(thickness, "build_grid", spy)
+    seen = bridge_spy(monkeypatch, thickness)
     sc = spray(cfg.spray, target={"start_ahead_m": 10.0, "length_m": 2.0}, path={"bridge_m": 0.42})
     measure_thickness(before, _after(rough, 0.100).points, sc)
     assert seen == [0.42]
