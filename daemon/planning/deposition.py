@@ -41,7 +41,11 @@ def flow_m3_s(cfg: DepositionConfig) -> float:
 
 def footprint_sigma(cfg: DepositionConfig, standoff: F64 | float) -> F64:
     """σ (m) of the flux on a plane ⟂ the axis at distance ``standoff``."""
-    return sigma_at(cfg.exit_sigma_m, float(np.tan(np.radians(cfg.spread_half_angle_deg))), standoff)
+    return sigma_at(cfg.exit_sigma_m, _tan_spread(cfg), standoff)
+
+
+def _tan_spread(cfg: DepositionConfig) -> float:
+    return float(np.tan(np.radians(cfg.spread_half_angle_deg)))
 
 
 def sigma_at(exit_sigma_m: float, tan_spread: float, standoff: F64 | float) -> F64:
@@ -163,7 +167,7 @@ def deposit(samples: Samples, cells: F64, normals: F64, cfg: DepositionConfig,
     pos, dirs = np.ascontiguousarray(samples.positions), np.ascontiguousarray(samples.directions)
     vol = np.ascontiguousarray(samples.volume, dtype=float)
     c, n = np.ascontiguousarray(cells, dtype=float), np.ascontiguousarray(normals, dtype=float)
-    par = np.array([cfg.exit_sigma_m, np.tan(np.radians(cfg.spread_half_angle_deg)), cfg.cutoff_sigma,
+    par = np.array([cfg.exit_sigma_m, _tan_spread(cfg), cfg.cutoff_sigma,
                     1.0 - np.exp(-0.5 * cfg.cutoff_sigma ** 2), cfg.rebound_wall, cfg.rebound_overhead,
                     cfg.rebound_incidence, cfg.rebound_max])
 
