@@ -28,6 +28,7 @@ estimated velocity. The object keeps its state explicitly (``state``); ``update`
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,6 +39,7 @@ from daemon.kinematics.chain import F64, Chain
 from daemon.kinematics.geometry import wrap_angle
 
 _EPS = 1e-6
+_REST_TOL_RAD = 1e-6  # a start whose Newton meets every tilt to this is taken at once
 GRAVITY_M_S2 = 9.80665
 
 
@@ -166,6 +168,36 @@ class Estimator:
         q[self.incl_idx] = wrap_angle(q[self.incl_idx])
         return q
 
+    def _solve_from_rest(self, readings: F64, start: F64) -> F64:
+        """The joints of one set of readings with no estimate to go on: Newton from ``start``;
+        where that does not meet the tilts (from mid-range, with the swing far out, Newton can
+        settle on another posture's pitch: found by the round-trip property test), from a grid
+        of starts across the inclinometer joints' ranges, keeping the closest fit."""
+        n = self.chain.n
+        q = self.joints_from_readings(readings, start, 20)
+        if not len(self.incl_idx):
+            return q
+        target = (np.asarray(readings, dtype=float) - self.offset)[self.incl_idx]
+
+        def misfit(x: F64) -> float:
+            return float(np.max(np.abs(wrap_angle(target - self._tilts(x[None])[0]))))
+
+        best, err = q, misfit(q)
+        if err < _REST_TOL_RAD:
+            return q
+        ch, idx = self.chain, self.incl_idx
+        levels = [ch.lower[idx] + f * ch.range[idx] for f in (0.125, 0.375, 0.625, 0.875)]
+        for combo in itertools.product(range(len(levels)), repeat=len(idx)):
+            s0 = np.asarray(start, dtype=float).copy()
+            s0[idx] = [levels[k][i] for i, k in enumerate(combo)]
+            cand = self.joints_from_readings(readings, s0[:n], 20)
+            e = misfit(cand)
+            if e < err:
+                best, err = cand, e
+            if err < _REST_TOL_RAD:
+                break
+        return best
+
     def gyro_gains(self, q: F64) -> F64:
         """G (G, n): each gyro's reading per unit joint velocity at posture q (n,)."""
         n = self.chain.n
@@ -218,7 +250,7 @@ class Estimator:
         """Start from one set of readings, at rest (the gyro bias estimate from zero)."""
         r = self._checked(readings)
         start = self.chain.mid.copy() if guess is None else np.asarray(guess, dtype=float).copy()
-        q = self.joints_from_readings(r[: self.chain.n], start, 20)
+        q = self._solve_from_rest(r[: self.chain.n], start)
         fusion = None
         if self.gyros:
             fusion = FusionState(angle=q[self.incl_idx].copy(), bias=np.zeros(self.gyros))

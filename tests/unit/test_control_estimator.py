@@ -9,7 +9,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from daemon.config import Config
@@ -46,6 +46,7 @@ def calibrated(cfg: Config, chain: Chain, sensors: JointSensors) -> Estimator:
 @settings(max_examples=30, deadline=None)
 @given(lift=st.floats(-0.3, 1.25), pitch=st.floats(-1.8, 1.8), swing=st.floats(-1.4, 1.4),
        slew=st.floats(-1.5, 1.5))
+@example(lift=0.75, pitch=0.75, swing=1.0625, slew=0.0)  # from mid-range Newton found pitch −1.01
 def test_tilts_round_trip_to_joint_angles(cfg: Config, chain: Chain, sensors: JointSensors,
                                           lift: float, pitch: float, swing: float, slew: float) -> None:
     """Readings of a posture, turned back into joints, give the posture: with the swing out the
