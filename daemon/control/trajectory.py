@@ -2,19 +2,23 @@
 
 A path of nozzle points gets its times from a speed profile along its length (accelerate from rest
 over a lead-in distance, constant spraying speed, decelerate over a lead-out); the joint solutions
-at those times are joined by a cubic spline, at rest at both ends. ``limit_factor`` says how much
-slower the motion must be to respect every joint's speed and acceleration limits, and ``scaled``
-slows it down uniformly, so a path that asks too much is slowed (and reported), never executed
-beyond the machine's limits.
+at those times are joined by a cubic spline, at rest at both ends. Knots marked at rest split it
+into pieces, each its own clamped spline: a piece of two knots is a straight joint-space move from
+rest to rest, which is how a planned transit (spray off, via postures) runs exactly along the legs
+its clearance check looked at.
+``limit_factor`` says how much slower the motion must be to respect every joint's speed and
+acceleration limits, and ``scaled`` slows it down uniformly, so a path that asks too much is
+slowed (and reported), never executed beyond the machine's limits.
 """
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike
-from scipy.interpolate import CubicSpline
+from numpy.typing import ArrayLike, NDArray
+from scipy.interpolate import CubicHermiteSpline, CubicSpline
 
 from daemon.kinematics.chain import F64, Chain
 
@@ -52,16 +56,28 @@ def path_times(positions: ArrayLike, speed_m_s: float, lead_in_m: float, lead_ou
     return t
 
 
+def rest_to_rest_s(q: ArrayLike, max_speed: F64, max_accel: F64) -> F64:
+    """The least durations (K−1,) of the straight moves between consecutive postures q (K, n),
+    each from rest to rest as a two-knot piece runs it (q = a + (b − a)·(3σ² − 2σ³): peak speed
+    1.5·Δ/T, peak acceleration 6·Δ/T²), within every joint's limits."""
+    d = np.abs(np.diff(np.asarray(q, dtype=float), axis=0))
+    return np.max(np.maximum(1.5 * d / max_speed, np.sqrt(6.0 * d / max_accel)), axis=1)
+
+
 @dataclass(frozen=True)
 class JointTrajectory:
-    """Joint positions as a function of trajectory time, at rest at both ends."""
+    """Joint positions as a function of trajectory time, at rest at both ends and at the knots
+    marked ``rest``."""
 
     times: F64  # (N,) knot times, from 0
     q: F64  # (N, n) knot positions
-    spline: CubicSpline
+    rest: NDArray[np.bool_]  # (N,) knots where the joints stop (always the first and last)
+    spline: CubicHermiteSpline
 
     @classmethod
-    def through(cls, times: ArrayLike, q: ArrayLike) -> JointTrajectory:
+    def through(cls, times: ArrayLike, q: ArrayLike, rest: ArrayLike | None = None) -> JointTrajectory:
+        """The clamped cubic spline through the knots, one piece between each two knots at rest
+        (a piece of two knots: the straight joint-space move, rest to rest)."""
         t = np.asarray(times, dtype=float)
         qq = np.asarray(q, dtype=float)
         if t.ndim != 1 or qq.ndim != 2 or len(t) != len(qq) or len(t) < 2:
@@ -71,8 +87,19 @@ class JointTrajectory:
                                   "(unreachable points have no joint solution)")
         if np.any(np.diff(t) <= 0):
             raise TrajectoryError("trajectory times must increase strictly")
+        stop = np.zeros(len(t), dtype=bool) if rest is None else np.array(rest, dtype=bool)
+        if stop.shape != t.shape:
+            raise TrajectoryError(f"rest marks must be one per knot ({len(t)}), got {stop.shape}")
+        stop[[0, -1]] = True
         t = t - t[0]
-        return cls(t, qq, CubicSpline(t, qq, bc_type="clamped", axis=0))
+        slope = np.zeros_like(qq)
+        ends = np.flatnonzero(stop)
+        for a, b in itertools.pairwise(ends):
+            if b - a > 1:
+                piece = slice(a, b + 1)
+                slope[piece] = CubicSpline(t[piece], qq[piece], bc_type="clamped", axis=0)(t[piece], 1)
+        slope[stop] = 0.0
+        return cls(t, qq, stop, CubicHermiteSpline(t, qq, slope, axis=0))
 
     @property
     def duration(self) -> float:
@@ -103,7 +130,7 @@ class JointTrajectory:
 
     def scaled(self, factor: float) -> JointTrajectory:
         """The same path, ``factor`` times slower."""
-        return JointTrajectory.through(self.times * factor, self.q)
+        return JointTrajectory.through(self.times * factor, self.q, self.rest)
 
     def within_limits(self, chain: Chain, margin: float = 1.02) -> tuple[JointTrajectory, float]:
         """This trajectory, or the same path slowed uniformly until every joint keeps its speed
@@ -118,6 +145,6 @@ class JointTrajectory:
              ) -> JointTrajectory:
         """A rest-to-rest move taking ``slowdown`` times the least time the joint limits allow
         (at least a second)."""
-        move = cls.through([0.0, 1.0], np.stack([np.asarray(q_from, dtype=float),
-                                                 np.asarray(q_to, dtype=float)]))
-        return move.scaled(max(move.limit_factor(chain) * slowdown, 1.0))
+        q = np.stack([np.asarray(q_from, dtype=float), np.asarray(q_to, dtype=float)])
+        least = float(rest_to_rest_s(q, chain.max_speed, chain.max_accel)[0])
+        return cls.through([0.0, max(least * slowdown, 1.0)], q)

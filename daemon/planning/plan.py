@@ -15,7 +15,7 @@ arc of one pass as plain arrays (positions, spray axes, times) for a tracking ex
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
@@ -51,7 +51,8 @@ from daemon.planning.surface import (
     target_region,
 )
 from daemon.planning.timing import Timing, time_path
-from daemon.planning.trajectory import JointPath, Obstacles, SweepingMove, solve_joints, sweeping_moves
+from daemon.planning.trajectory import JointPath, Obstacles, solve_joints
+from daemon.planning.transit import SweepingMove, Transit, plan_transits
 
 Hook = Callable[[str], None]
 
@@ -122,14 +123,22 @@ class Plan:
     predicted_mm: F64
     stats: LayerStats
     standoff_m: float
-    # long moves between consecutive reachable points, and those that would sweep the boom
-    # within the link clearance of the cloud on the way (trajectory.sweeping_moves)
-    long_moves: int = 0
-    sweeping: list[SweepingMove] = field(default_factory=list)
+    # the long moves between consecutive reachable points, run as transits (spray off), and the
+    # approach from the boom's posture at planning time (start −1)
+    transits: list[Transit] = field(default_factory=list)
 
     @property
     def passes(self) -> int:
         return self.schedule.passes
+
+    @property
+    def long_moves(self) -> int:
+        return len(self.transits)
+
+    @property
+    def sweeping(self) -> list[SweepingMove]:
+        """The transits whose legs would sweep the boom within the link clearance of the cloud."""
+        return [t.sweep for t in self.transits if t.sweep is not None]
 
     def pass_points(self, k: int) -> tuple[F64, F64, F64, F64, NDArray[np.bool_], list[str | None], F64]:
         """Pass k (0-based): positions, directions, surface points, joints (NaN rows where not
@@ -142,6 +151,16 @@ class Plan:
         reason = self.reason if fwd else self.reason[::-1]
         return (self.path.positions[pick], self.path.directions[pick], self.path.surface[pick],
                 q[pick], self.reachable[pick], reason, t + k * duration)
+
+    def pass_transits(self, k: int) -> list[Transit]:
+        """Pass k's transits (not the approach) in its own point order: every other pass runs the
+        path backwards, and its transits backwards with it."""
+        inner = [t for t in self.transits if t.start >= 0]
+        if k % 2 == 0:
+            return inner
+        last = len(self.path) - 1
+        return [Transit(last - t.end, last - t.start, t.q[::-1], t.seconds[::-1], t.closest_m, t.sweep)
+                for t in reversed(inner)]
 
     def arc_path(self, k: int, arc: int) -> tuple[F64, F64, F64]:
         """One arc of pass k as plain arrays: nozzle positions (M, 3), spray axes (M, 3) and times
@@ -277,20 +296,26 @@ def plan_schedule(geo: Geometry, cfg: SprayConfig, deficits_only: bool) -> Sched
 
 
 def lay_layer(geo: Geometry, sched: Schedule, q: F64, reachable: NDArray[np.bool_], chain: Chain,
-              cfg: SprayConfig, on_step: Hook | None = None) -> tuple[Timing, F64, LayerStats]:
-    """Time the pass (joint rows q, NaN where not reachable) and predict the layer of all passes
-    on the target: (timing, thickness (S, A) mm NaN outside the target, statistics)."""
+              cfg: SprayConfig, on_step: Hook | None = None, transits: Sequence[Transit] = ()
+              ) -> tuple[Timing, F64, LayerStats]:
+    """Time the pass (joint rows q, NaN where not reachable; ``transits`` stop the nozzle and
+    take their legs' time, spray off) and predict the layer of all passes on the target:
+    (timing, thickness (S, A) mm NaN outside the target, statistics)."""
     step = on_step or (lambda _name: None)
     path, dep, grid, mask = geo.path, cfg.deposition, geo.grid, geo.mask
     asked = sched.speed
     if cfg.timing.speed_along == "surface":
         asked = np.minimum(asked * nozzle_per_surface(path), cfg.timing.nozzle_speed_m_s)
     timing = time_path(path.positions, np.where(reachable[:, None], q, np.nan), asked,
-                       chain.max_speed, chain.max_accel, cfg.timing)
+                       chain.max_speed, chain.max_accel, cfg.timing, transits)
     step("timing")
     ds = np.linalg.norm(np.diff(path.positions, axis=0), axis=1)
     slow = timing.dt > cfg.timing.reconfigure_slowdown * ds / np.maximum(asked[:-1], 1e-9)
-    sprays = path.spraying & reachable & np.append(reachable[1:], False) & ~np.append(slow, False)
+    off = np.zeros(len(path), dtype=bool)  # segments (by their first point) a transit spans
+    for t in transits:
+        off[max(t.start, 0):t.end] = t.start >= 0
+    sprays = (path.spraying & reachable & np.append(reachable[1:], False) & ~np.append(slow, False)
+              & ~off)
     samples = sample_path(path.positions, path.directions, timing.dt, sprays, dep)
     # the map on every stride-th cell of the grid (each standing for stride² cells)
     stride = max(1, round(dep.map_cell_m / cfg.path.grid_cell_m))
@@ -349,9 +374,9 @@ def plan_spray(surface: TargetSurface, solver: IKSolver, cfg: SprayConfig,
         idx = np.flatnonzero(reachable)
         reason[idx[~clear]] = np.array(why, dtype=object)[~clear]
         reachable[idx[~clear]] = False
-    long_moves, sweeping = (0, []) if obstacles is None else sweeping_moves(
-        obstacles, solver.chain, joints.q, reachable, cfg.trajectory.max_joint_step, seed)
+    transits = plan_transits(obstacles, solver.chain, joints.q, reachable, cfg.trajectory.max_joint_step,
+                             cfg.timing.limit_fraction, seed)
     step("clearance")
-    timing, predicted, stats = lay_layer(geo, sched, joints.q, reachable, solver.chain, cfg, step)
+    timing, predicted, stats = lay_layer(geo, sched, joints.q, reachable, solver.chain, cfg, step, transits)
     return Plan(geo.region, sched, geo.path, joints, reachable, list(reason), timing, geo.grid,
-                geo.mask, geo.required_mm, predicted, stats, cfg.path.standoff_m, long_moves, sweeping)
+                geo.mask, geo.required_mm, predicted, stats, cfg.path.standoff_m, transits)

@@ -6,6 +6,11 @@ summary of it.
 "thickness": {"target_mm", "predicted_mean_mm", "predicted_cv", "map"}, "timings_s": {…}}``:
 times in s from the start of the plan, positions in m in the base frame, ``direction`` the unit
 spray axis pointing at the surface, joints in D-H order (rad / m), null where not reachable.
+
+Beside them, ``"transits"``: pass 1's long moves, run with the spray off as straight joint-space
+legs from rest to rest (``{"from": point | −1 for the approach from the boom's posture at
+planning time, "to": point, "joints": [[8] per posture], "duration_s", "closest_m", "sweeps":
+null | what the legs would sweep}``; every other pass runs them backwards).
 """
 
 from __future__ import annotations
@@ -42,6 +47,10 @@ def plan_json(plan: Plan, axis: dict[str, Any], map_file: str, timings: dict[str
             "thickness": {"target_mm": _num(float(np.nanmedian(plan.required_mm)), 2),
                           "predicted_mean_mm": _num(st.mean_mm, 2),
                           "predicted_cv": _num(st.cv, 4), "map": map_file},
+            "transits": [{"from": t.start, "to": t.end, "joints": np.round(t.q, 6).tolist(),
+                          "duration_s": _num(t.duration, 3), "closest_m": _num(t.closest_m, 3),
+                          "sweeps": None if t.sweep is None else t.sweep.what}
+                         for t in plan.transits],
             "timings_s": {k: round(v, 4) for k, v in timings.items()}}
 
 

@@ -73,7 +73,7 @@ def _steps(chain: Chain, q: F64, prev: F64 | None) -> float:
     return float(np.max(np.abs(np.diff(full, axis=0)) / chain.range))
 
 
-def _link_gap(name: str, gap: float, verb: str = "") -> str:
+def link_gap(name: str, gap: float, verb: str = "") -> str:
     """'tilt is 0.05 m from the rock' / 'tilt 0.20 m behind the rock surface' for a link's
     signed clearance."""
     where = "behind the rock surface" if gap < 0 else "from the rock"
@@ -132,7 +132,7 @@ class Obstacles:
                 reason[i] = (f"clearance: the nozzle is {tip[i]:.2f} m from the cloud (minimum "
                              f"{c.nozzle_clearance_m:.2f} m)")
             else:
-                reason[i] = (f"clearance: link {_link_gap(names[link[i]], gap[i], 'is')} "
+                reason[i] = (f"clearance: link {link_gap(names[link[i]], gap[i], 'is')} "
                              f"(minimum {c.link_clearance_m:.2f} m)")
         return clear, list(reason)
 
@@ -246,96 +246,6 @@ def solve_joints(solver: IKSolver, path: SprayPath, frame: TunnelFrame, cfg: Tra
     good = q[ok]
     step = np.max(np.abs(np.diff(good, axis=0)), axis=0) if len(good) > 1 else np.zeros(chain.n)
     return JointPath(q, ok, list(reason), step, batched, sequential)
-
-
-@dataclass(frozen=True)
-class SweepingMove:
-    """A move between consecutive reachable points (``start`` → ``end``, path indices; ``start``
-    −1: the approach from the boom's posture when planned) that would sweep the boom within the
-    link clearance of the cloud on the way."""
-
-    start: int
-    end: int
-    step: float  # the largest joint step, as a share of that joint's range
-    closest_m: float  # the smallest clearance on the way (negative: behind the rock surface)
-    what: str
-
-
-def _sweep_postures(chain: Chain, qa: F64, qb: F64, limit: float, sample_m: float
-                    ) -> tuple[NDArray[np.int64], F64]:
-    """(move, fraction) of postures along each joint-space move qa[k] → qb[k] (K, n): at least
-    one every π/8 of any revolute joint's turn, then intervals halved until no link point moves
-    more than ``limit`` between two consecutive postures of a move (the chord is then within a
-    few per cent of the arc: a near full turn of the roll is looked at along its circle)."""
-    d = np.abs(qb - qa)
-    turn = np.max(np.where(chain.revolute, d, 0.0), axis=1)
-    m0 = np.maximum(2, np.ceil(turn / (np.pi / 8))).astype(np.int64)
-    which = np.repeat(np.arange(len(qa)), m0 + 1)
-    f = np.concatenate([np.linspace(0.0, 1.0, k + 1) for k in m0])
-    for _ in range(16):
-        pts, _ = link_points(chain, qa[which] + f[:, None] * (qb - qa)[which], sample_m)
-        chord = np.max(np.linalg.norm(np.diff(pts, axis=0), axis=2), axis=1)
-        split = (which[1:] == which[:-1]) & (chord > limit)
-        if not split.any():
-            break
-        f = np.concatenate([f, 0.5 * (f[:-1] + f[1:])[split]])
-        which = np.concatenate([which, which[:-1][split]])
-        order = np.lexsort((f, which))
-        which, f = which[order], f[order]
-    return which, f
-
-
-def sweeping_moves(obstacles: Obstacles, chain: Chain, q: F64, reachable: NDArray[np.bool_],
-                   max_step: float, start: F64 | None = None) -> tuple[int, list[SweepingMove]]:
-    """The long moves (a joint stepping more than ``max_step`` of its range) between consecutive
-    reachable points, and those of them that would sweep a link or the nozzle within
-    ``link_clearance_m`` of the cloud or behind the rock on the way.
-
-    The clearance check covers the postures at the points, not the motion between them; where
-    the joints step far (next to a hole, where the clearance goal has bent the boom into another
-    posture family) the move can swing a link through an obstacle. Each long move is looked at
-    at postures interpolated in joint space (the executed spline runs close to that line between
-    two knots), so many that no link point moves more than the link clearance between two
-    (``_sweep_postures``).
-    Planning a detour for such a reconfiguration (a retreat and approach) is not done yet: they
-    are reported, for the operator to see before spraying. ``start``: the boom's joints now; the
-    approach from there to the first point is looked at too (index −1 in the report)."""
-    run = np.flatnonzero(reachable)
-    q = np.asarray(q, dtype=float)
-    if start is not None and len(run):
-        # the approach: the boom's posture now as point −1 (q[-1] is then that posture)
-        q = np.vstack([q, np.asarray(start, dtype=float)[None]])
-        run = np.concatenate([[len(q) - 1], run])
-    if len(run) < 2:
-        return 0, []
-    rel = np.abs(np.diff(q[run], axis=0)) / chain.range
-    long = np.flatnonzero(rel.max(axis=1) > max_step)
-    c = obstacles.cfg
-    limit = c.link_clearance_m
-    names = [lk.name for lk in chain.links]
-    out: list[SweepingMove] = []
-    if long.size == 0:
-        return 0, out
-    # every long move's postures in one batch
-    qa, qb = q[run[long]], q[run[long + 1]]
-    which, f = _sweep_postures(chain, qa, qb, limit, c.link_sample_m)
-    tip, gap, link = obstacles.margins(chain, qa[which] + f[:, None] * (qb - qa)[which])
-    worst = np.minimum(tip, gap)
-    for g, k in enumerate(long):
-        rows = np.flatnonzero(which == g)
-        s_ = int(rows[np.argmin(worst[rows])])
-        if worst[s_] >= limit:
-            continue
-        j = int(np.argmax(rel[k]))
-        what = (f"the nozzle {tip[s_]:.2f} m from the cloud" if tip[s_] <= gap[s_]
-                else f"link {_link_gap(names[link[s_]], gap[s_])}")
-        approach = start is not None and k == 0
-        src = -1 if approach else int(run[k])
-        origin = "the boom's posture now" if approach else f"point {run[k]}"
-        out.append(SweepingMove(src, int(run[k + 1]), float(rel[k, j]), float(worst[s_]),
-                                f"the move from {origin} to point {run[k + 1]} ({chain.names[j]} "
-                                f"{rel[k, j] * 100:.0f} % of its range) would sweep {what}"))
-    return len(long), out
 
 
 def _clear_from_neighbours(solver: IKSolver, P: F64, D: F64, q_path: F64,

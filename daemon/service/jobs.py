@@ -46,6 +46,7 @@ from daemon.planning.report import plan_json, plan_summary
 from daemon.planning.settings import SprayConfig
 from daemon.planning.sources import surface_from_scan
 from daemon.planning.surface import PlanningError
+from daemon.planning.timing import pass_trajectory
 from daemon.service.settings import JobsConfig
 from drivers.lidar.scan import Scan
 
@@ -90,10 +91,10 @@ class SprayProgram:
     def from_plan(cls, plan: Plan, chain: Chain) -> SprayProgram:
         passes, slowdown, points = [], [], []
         for k in range(plan.passes):
-            _, _, _, q, ok, _, t = plan.pass_points(k)
+            pos, _, _, q, ok, _, t = plan.pass_points(k)
             if ok.sum() < 2:
                 raise JobError(f"pass {k + 1} has {int(ok.sum())} reachable points: nothing to spray")
-            traj, factor = JointTrajectory.through(t[ok] - t[ok][0], q[ok]).within_limits(chain)
+            traj, factor = pass_trajectory(pos, t, q, plan.pass_transits(k))[0].within_limits(chain)
             passes.append(traj)
             slowdown.append(factor)
             points.append(int(ok.sum()))

@@ -5,14 +5,15 @@ report; and a plan's passes turned into trajectories through their reachable poi
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pytest
 
 from daemon.config import Config
-from daemon.control.trajectory import JointTrajectory
+from daemon.control.trajectory import JointTrajectory, rest_to_rest_s
 from daemon.kinematics.chain import F64, Chain
+from daemon.planning.transit import Transit
 from daemon.service.jobs import JobError, SprayProgram, SprayRun
 from tests.unit.test_service_loop import Rig
 
@@ -116,27 +117,57 @@ class FakePlan:
     q: F64
     ok: np.ndarray
     passes: int = 1
+    times: F64 | None = None
+    transits: list[Transit] = field(default_factory=list)
 
     @property
     def path(self) -> list[int]:
         return list(range(len(self.q)))
 
     def pass_points(self, k: int) -> tuple[object, ...]:
-        t = np.arange(len(self.q), dtype=float) + 10.0 * k
+        base = np.arange(len(self.q), dtype=float) if self.times is None else self.times
+        t = base + 10.0 * k
         q = np.where(self.ok[:, None], self.q, np.nan)
-        return None, None, None, q, self.ok, None, t
+        pos = np.column_stack([0.1 * np.arange(len(self.q)), np.zeros((len(self.q), 2))])
+        return pos, None, None, q, self.ok, None, t
+
+    def pass_transits(self, k: int) -> list[Transit]:
+        return self.transits
 
 
-def test_a_pass_runs_through_its_reachable_points_only(chain: Chain) -> None:
+def test_a_pass_runs_through_its_reachable_points_and_straight_across_its_holes(chain: Chain) -> None:
     q = np.tile(chain.mid, (6, 1))
     q[:, 0] += np.radians(np.arange(6) * 2.0)
     ok = np.array([True, True, False, False, True, True])
     prog = SprayProgram.from_plan(FakePlan(q, ok, passes=2), chain)  # type: ignore[arg-type]
     assert prog.points == [4, 4] and prog.planned_points == 12
     traj = prog.passes[1]
-    assert np.allclose(traj.times, [0.0, 1.0, 4.0, 5.0])  # holes skipped, times kept
+    assert np.allclose(traj.times, np.arange(6.0))  # the plan's times
+    assert np.allclose(traj.q[2:4], q[2:4])  # the holes' joints on the line between their neighbours
     assert np.isfinite(traj.q).all() and prog.start == pytest.approx(q[0])
     assert all(p.limit_factor(chain) <= 1.0 + 1e-9 for p in prog.passes)
+
+
+def test_a_long_move_runs_as_its_transit_without_slowing_the_pass(chain: Chain) -> None:
+    """The slew turns 60° between points 2 and 3. Through one spline at the nozzle's pace the
+    whole pass would be slowed for it; as a transit (at rest at both ends, the time its straight
+    leg needs, which the plan's timing gives it) the pass keeps its times."""
+    s = chain.index("slew")
+    q = np.tile(chain.mid, (6, 1))
+    q[:, s] += np.radians(np.arange(6) * 0.5)
+    q[3:, s] += np.radians(60.0)
+    ok = np.ones(6, dtype=bool)
+    slow = SprayProgram.from_plan(FakePlan(q, ok), chain)  # type: ignore[arg-type]
+    assert slow.slowdown[0] > 2.0
+    legs = q[2:4]
+    seconds = rest_to_rest_s(legs, chain.max_speed, chain.max_accel)
+    times = np.arange(6.0)
+    times[3:] += seconds.sum() - 1.0
+    tr = Transit(2, 3, legs, seconds, 1.0)
+    prog = SprayProgram.from_plan(FakePlan(q, ok, times=times, transits=[tr]), chain)  # type: ignore[arg-type]
+    assert prog.slowdown == [1.0]
+    traj = prog.passes[0]
+    assert np.allclose(traj.times, times) and traj.rest[[2, 3]].all() and not traj.rest[[1, 4]].any()
 
 
 def test_a_pass_with_fewer_than_two_reachable_points_cannot_be_sprayed(chain: Chain) -> None:
