@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial import cKDTree
 
 from daemon.kinematics.geometry import unit
 from daemon.perception.arches import ArchFit, find_arches, steel_mask
@@ -51,7 +52,6 @@ from daemon.perception.filters import (
     fit_floor,
     footprint,
     seen_through,
-    stopped_share,
 )
 from daemon.perception.profile import bin_index, fill_angles
 from daemon.perception.settings import PerceptionConfig
@@ -92,9 +92,10 @@ class ScanResult:
     voxel_of_input: I64
     arches: tuple[ArchFit, ...] = ()  # steel arches found (base frame), marks of the design axis
     steel: NDArray[np.bool_] | None = None  # kept points on a found arch (flange and sides)
-    # the removed objects that stop the rays in their directions (the duct, vehicles, people;
-    # downsampled, base frame): not surface, but what the boom must keep clear of; dust is not
-    # among them. None: not known (no sensor position to tell dust from solid)
+    # the removed objects that are solid, their returns on a surface with their neighbours in the
+    # scan (the duct, vehicles, people, a cable; downsampled, base frame): not surface, but what
+    # the boom must keep clear of; dust is not among them. None: not known (no sensor position
+    # to tell dust from solid)
     obstacles: F64 | None = None
 
     @property
@@ -140,6 +141,30 @@ class _Timer:
 
 def _dot(a: F64, b: F64) -> F64:
     return np.einsum("ij,ij->i", a, b)
+
+
+def scan_spacing(directions: F64) -> float:
+    """The scan's angular spacing from a thinned sample of its directions: a sample of every k-th
+    return is k times sparser, so its spacing is √k times the scan's."""
+    k = max(1, len(directions) // 200_000)
+    return angular_spacing(directions[::k]) / np.sqrt(k)
+
+
+def supported(directions: F64, scan: I64, spacing: float, spacings: float, range_m: float,
+              min_returns: int) -> NDArray[np.bool_]:
+    """Returns (directions (N, 3) from their own sensor, the scan of each) that lie on a surface:
+    at least ``min_returns`` other returns of the same scan within ``spacings`` × its angular
+    ``spacing`` in direction (a box about the ray) came back within ``range_m`` of its range.
+    A solid object, however thin (a cable, a hanger), stops neighbouring rays at about the same
+    range; dust in the air returns from a random depth on a few percent of the rays, so its
+    neighbours went on to the lining or came back from other depths."""
+    rng = np.sqrt(_dot(directions, directions))
+    feat = np.column_stack([directions / (np.maximum(rng, 1e-12) * (spacings * spacing))[:, None],
+                            rng / range_m, 4.0 * np.asarray(scan, dtype=float)])
+    # the return itself and its nearest others in that box (a k-nearest query stops at k, a
+    # count of all neighbours would not: many times faster on a surface)
+    dist, _ = cKDTree(feat).query(feat, k=min_returns + 1, p=np.inf, distance_upper_bound=1.0)
+    return np.isfinite(dist[:, -1])
 
 
 def process_scan(points: F64, cfg: PerceptionConfig, design: DesignProfile,
@@ -280,7 +305,7 @@ def _process(points: F64, cfg: PerceptionConfig, design: DesignProfile, sensor: 
         frac = np.bincount(comp, weights=on_q[cl], minlength=len(sizes)) / np.maximum(sizes, 1)
         keep_comp |= frac >= ob.on_profile_fraction
     isolated = np.zeros(len(sizes), dtype=bool)
-    spacing = angular_spacing(p[:: max(1, len(p) // 200_000)]) if sensor is not None else np.inf
+    spacing = scan_spacing(p) if sensor is not None else np.inf
     if sensor is not None and ob.isolated_max_points > 0:
         # a speck of a few points where the scan samples a surface far more densely than the
         # grid is not a surface: it is dust (returns in the air near the sensor)
@@ -300,6 +325,9 @@ def _process(points: F64, cfg: PerceptionConfig, design: DesignProfile, sensor: 
     kept_q[cl] = keep_comp[comp]
     object_q = np.zeros(len(q), dtype=bool)
     object_q[cl] = ~keep_comp[comp] & ~isolated[comp]
+    # dust specks are neither objects nor obstacles
+    speck_q = np.zeros(len(q), dtype=bool)
+    speck_q[cl] = isolated[comp]
     if split:
         kept_q |= floor_q
         if plane is not None and object_q.any():
@@ -318,25 +346,23 @@ def _process(points: F64, cfg: PerceptionConfig, design: DesignProfile, sensor: 
     obstacles = None
     if sensor is not None:
         # what is not surface (objects, and whatever hangs off the lining outside its band: the
-        # duct on its hangers) is an obstacle where it is solid: it stops the sensor's rays in its
-        # directions, while dust and stray returns let most of them through to the lining
-        cand = np.flatnonzero((cls == OBJECT) | (cls == NOISE))
+        # duct on its hangers) is an obstacle where it is solid: its returns lie on a surface with
+        # their neighbours in the scan, while dust and stray returns float alone in the air
+        cand = np.flatnonzero(((cls == OBJECT) | (cls == NOISE)) & ~speck_q)
         obstacles = np.zeros((0, 3))
         if cand.size:
-            comp_c, _ = components(slu_q[cand], ob.grid_m)
-            comp_q = np.full(len(q), -1, np.int64)
-            comp_q[cand] = comp_c
             ray_spacing = spacing
             if sensors is not None:
                 # one scan's own angular spacing (the merged cloud is denser than any one scan)
-                own = ray_dir[scan_of == 0]
-                ray_spacing = angular_spacing(own[:: max(1, len(own) // 200_000)])
-            share = stopped_share(ray_dir, comp_q[vox], ray_spacing, ob.solid_cell_spacings, scan_of)
-            # a voxel is solid by its returns' mean share
-            mine = np.isfinite(share)
-            num = np.bincount(vox[mine], weights=share[mine], minlength=len(q))
-            den = np.bincount(vox[mine], minlength=len(q))
-            solid_q = num >= ob.solid_share * np.maximum(den, 1)
+                ray_spacing = scan_spacing(ray_dir[scan_of == 0])
+            is_cand = np.zeros(len(q), dtype=bool)
+            is_cand[cand] = True
+            mine = np.flatnonzero(is_cand[vox])
+            on_surface = supported(ray_dir[mine], scan_of[mine], ray_spacing,
+                                   ob.support_spacings, ob.support_range_m,
+                                   ob.support_min_returns)
+            # a voxel is solid if any of its returns is
+            solid_q = np.bincount(vox[mine], weights=on_surface, minlength=len(q)) > 0
             if sensors is not None and len(sensors) > 1:
                 # a solid-looking voxel another scan's rays passed through is free space (dust
                 # near one sensor that the other scan saw the lining beyond)

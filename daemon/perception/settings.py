@@ -165,11 +165,15 @@ class ObjectsConfig(StrictModel):
                                              "expected point spacing is below this × grid_m")
     footprint_height_m: float = Field(0.5, ge=0.0, le=5.0, description="floor under objects "
                                       "lower than this is dropped with them (their feet, wheels)")
-    solid_share: float = Field(0.3, ge=0.0, le=1.0, description="a removed object is an obstacle "
-                               "for the boom if it stops at least this share of the rays in its "
-                               "directions (dust stops a few percent; needs the sensor position)")
-    solid_cell_spacings: float = Field(3.0, ge=1.0, le=100.0, description="angular cells of that "
-                                       "test, in the scan's angular spacings")
+    support_spacings: float = Field(3.0, ge=0.5, le=20.0, description="a removed return is solid "
+                                    "(an obstacle for the boom) where other returns of its scan "
+                                    "within this many angular spacings of its ray (needs the "
+                                    "sensor position) …")
+    support_range_m: float = Field(0.12, gt=0.0, le=2.0, description="… came back within this "
+                                   "of its range (a surface; dust lies at random depths) …")
+    support_min_returns: int = Field(2, ge=1, le=100, description="… at least this many of them")
+    solid_cell_spacings: float = Field(3.0, ge=1.0, le=100.0, description="merged scans: angular "
+                                       "cells of the free-space test, in a scan's angular spacings")
     free_space_m: float = Field(0.3, gt=0.0, le=10.0, description="merged scans: a solid-looking "
                                 "point is free space where most of another scan's rays in its "
                                 "direction returned more than this beyond it")

@@ -4,6 +4,8 @@ with a reason instead of a wrong axis."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
@@ -14,11 +16,21 @@ from daemon.kinematics.geometry import angle_between
 from daemon.perception.design import load_design
 from daemon.perception.filters import angular_spacing, seen_through, stopped_share
 from daemon.perception.frame import transform
-from daemon.perception.pipeline import NOISE, OBJECT, PART_FACE, PART_FLOOR, PART_LINING, PerceptionError, process_scan
+from daemon.perception.pipeline import (
+    NOISE,
+    OBJECT,
+    PART_FACE,
+    PART_FLOOR,
+    PART_LINING,
+    PerceptionError,
+    process_scan,
+    scan_spacing,
+    supported,
+)
 from drivers.lidar.scan import CLUTTER_LABELS, LABEL, LINING_LABELS
 from drivers.sim.lidar import SimLidar, lidar_poses
 from drivers.sim.scene_settings import PersonConfig, VehicleConfig
-from drivers.sim.world import generate_world
+from drivers.sim.world import _cylinder, generate_world
 
 SCENE = {"start_station_m": -2.0, "face_station_m": 16.0, "station_step_m": 0.2,
          "angle_step_deg": 1.0,
@@ -87,6 +99,72 @@ def test_axis_centreline_and_cleaning_against_ground_truth(cfg: Config, scene: s
         assert np.mean(d < 0.15) > 0.9, name
     _, nearest = cKDTree(points).query(r.obstacles)
     assert np.mean(labels[nearest] == LABEL["dust"]) < 0.02
+
+
+# a hanging cable (2 cm) and a pipe (3 cm) along the tunnel, free in the air near the sensor
+CABLES = [((12.0, -2.0, 2.5), (0.0, 0.0, 1.0), 0.01, 2.0), ((11.0, -3.0, 2.0), (1.0, 0.0, 0.0), 0.015, 4.0)]
+
+
+def test_dust_near_the_sensor_is_no_obstacle_and_a_thin_cable_is(cfg: Config, chain: Chain
+                                                                  ) -> None:
+    """The sim's dust (2 % of the rays, 0.5–6 m from the sensor) leaves no obstacle point away
+    from a real object, and a thin cable and pipe seen as lines of points stay obstacles. (Before
+    the solid test looked at each return's neighbours: 2–4 dust obstacles 0.3 m or more from any
+    object on this scene and seeds 12, 13, and 37 % of the cable, 70 % of the pipe kept.)"""
+    w = generate_world(cfg.sim.world.model_copy(update=SCENE), 11)
+    verts, tris, labs = [w.vertices], [w.triangles], [w.labels]
+    n = len(w.vertices)
+    for base, axis, radius, length in CABLES:
+        v, f = _cylinder(np.array(base), np.array(axis), radius, length)
+        verts.append(v.astype(np.float32))
+        tris.append(f + n)
+        labs.append(np.full(len(f), LABEL["vehicle"], np.uint8))
+        n += len(v)
+    w = dataclasses.replace(w, vertices=np.vstack(verts), triangles=np.vstack(tris).astype(np.int32),
+                            labels=np.concatenate(labs))
+    lc = cfg.sim.lidar.model_copy(update={"points": 250_000})
+    pose, _ = lidar_poses(chain, cfg.machine.lidar_mount, lc, lc.joints)
+    scan = SimLidar(w, lc).scan(pose, 11)
+    points, labels = transform(scan.points, pose), scan.labels
+    r = process_scan(points, cfg.perception, load_design(cfg.perception.design), pose[:3, 3])
+    assert r.obstacles is not None
+    tree = cKDTree(r.obstacles)
+    for base, axis, radius, length in CABLES:
+        along = (points - base) @ np.array(axis)
+        off = np.linalg.norm(points - base - along[:, None] * np.array(axis), axis=1)
+        on = (along > 0) & (along < length) & (off < radius + 0.06)
+        assert on.sum() > 40
+        assert np.mean(tree.query(points[on])[0] < 0.05) > 0.85
+    real = np.isin(labels, [LABEL["person"], LABEL["vehicle"], LABEL["duct"]])
+    to_real, _ = cKDTree(points[real]).query(r.obstacles)
+    _, nearest = cKDTree(points).query(r.obstacles)
+    assert not np.any((to_real > 0.3) & (labels[nearest] == LABEL["dust"]))
+
+
+def test_supported_tells_a_thin_line_of_returns_from_dust() -> None:
+    """Rays in a cone reach a wall 10 m away, except a strip half a ray spacing wide (a cable)
+    that stops them at 5 m; 2 % of the rays return from dust at random depths. The cable's
+    returns lie on a surface with their neighbours along it, dust returns do not."""
+    rng = np.random.default_rng(9)
+    d = rng.normal(size=(100_000, 3))
+    d[:, 0] = np.abs(d[:, 0]) + 3.0
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    spacing = scan_spacing(d)
+    cable = np.abs(d[:, 1]) < 0.25 * spacing
+    dust = ~cable & (rng.random(len(d)) < 0.02)
+    rng_m = np.where(cable, 5.0, np.where(dust, rng.uniform(0.5, 6.0, len(d)), 10.0))
+    rng_m += rng.normal(0.0, 0.015, len(d))
+    on = supported(d * rng_m[:, None], np.zeros(len(d), dtype=np.int64), spacing, 3.0, 0.12, 2)
+    assert cable.sum() > 50 and on[cable].mean() > 0.9
+    assert on[dust].mean() < 0.01
+    assert on[~cable & ~dust].mean() > 0.99
+
+
+def test_the_scan_spacing_of_a_large_scan_is_its_own_not_its_samples() -> None:
+    """The spacing is estimated on a thinned sample of a large scan; the figure is the scan's."""
+    rng = np.random.default_rng(10)
+    d = rng.normal(size=(600_000, 3))
+    assert abs(scan_spacing(d) / np.sqrt(4 * np.pi / len(d)) - 1.0) < 0.05
 
 
 def test_stopped_share_tells_a_solid_object_from_dust() -> None:
