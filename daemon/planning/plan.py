@@ -126,6 +126,8 @@ class Plan:
     # the long moves between consecutive reachable points, run as transits (spray off), and the
     # approach from the boom's posture at planning time (start −1)
     transits: list[Transit] = field(default_factory=list)
+    # what the boom was kept clear of (None: the clearance check was off)
+    obstacles: Obstacles | None = None
 
     @property
     def passes(self) -> int:
@@ -379,4 +381,4 @@ def plan_spray(surface: TargetSurface, solver: IKSolver, cfg: SprayConfig,
     step("clearance")
     timing, predicted, stats = lay_layer(geo, sched, joints.q, reachable, solver.chain, cfg, step, transits)
     return Plan(geo.region, sched, geo.path, joints, reachable, list(reason), timing, geo.grid,
-                geo.mask, geo.required_mm, predicted, stats, cfg.path.standoff_m, transits)
+                geo.mask, geo.required_mm, predicted, stats, cfg.path.standoff_m, transits, obstacles)

@@ -398,6 +398,10 @@ class Service:
         if plan_id is not None and plan_id != plan.id:
             raise Refused(f"cannot spray: plan {plan_id} is not the loaded plan ({plan.id})")
         q = self._joints_now("spray")
+        sweep = plan.result.program.approach_sweep(self.chain, q)
+        if sweep is not None:
+            raise Refused(f"cannot spray: {sweep.what} (the plan's cloud); move the boom clear "
+                          "or plan again from where it is")
         job = self._new_job("spray")
         run = SprayRun(job.id, plan.id, plan.result.program, self.chain, q, self.cfg.daemon.jobs,
                        self.cfg.control.executor)

@@ -47,6 +47,8 @@ from daemon.planning.settings import SprayConfig
 from daemon.planning.sources import surface_from_scan
 from daemon.planning.surface import PlanningError
 from daemon.planning.timing import pass_trajectory
+from daemon.planning.trajectory import Obstacles
+from daemon.planning.transit import SweepingMove, plan_transits
 from daemon.service.settings import JobsConfig
 from drivers.lidar.scan import Scan
 
@@ -71,13 +73,23 @@ def perceive(cfg: Config, chain: Chain, scan: Scan, q: F64) -> ScanResult:
 
 @dataclass(frozen=True)
 class SprayProgram:
-    """What a spray job executes: one joint trajectory per pass (reachable points only), the
-    slowdown each needed to keep the joint limits, and the points it runs / the plan has."""
+    """What a spray job executes: one joint trajectory per pass (from its first reachable point
+    to its last, its transits as rest-to-rest legs), the slowdown each needed to keep the joint
+    limits, the points it runs / the plan has, and the plan's obstacles (the approach from
+    wherever the boom is when the job starts is checked against them)."""
 
     passes: list[JointTrajectory]
     slowdown: list[float]
     points: list[int]
     planned_points: int
+    obstacles: Obstacles | None = None
+
+    def approach_sweep(self, chain: Chain, q_now: F64) -> SweepingMove | None:
+        """Whether the straight approach from ``q_now`` to the first point would sweep the boom
+        within the link clearance of the plan's cloud (None: clear, or no cloud to check)."""
+        moves = plan_transits(self.obstacles, chain, self.start[None], np.ones(1, dtype=bool), -1.0,
+                              1.0, q_now)
+        return moves[0].sweep if moves else None
 
     @property
     def start(self) -> F64:
@@ -98,7 +110,7 @@ class SprayProgram:
             passes.append(traj)
             slowdown.append(factor)
             points.append(int(ok.sum()))
-        return cls(passes, slowdown, points, len(plan.path) * plan.passes)
+        return cls(passes, slowdown, points, len(plan.path) * plan.passes, plan.obstacles)
 
 
 @dataclass

@@ -13,8 +13,10 @@ import pytest
 from daemon.config import Config
 from daemon.control.trajectory import JointTrajectory, rest_to_rest_s
 from daemon.kinematics.chain import F64, Chain
+from daemon.planning.trajectory import Obstacles
 from daemon.planning.transit import Transit
 from daemon.service.jobs import JobError, SprayProgram, SprayRun
+from tests.unit.test_planning_scene import cube
 from tests.unit.test_service_loop import Rig
 
 
@@ -119,6 +121,7 @@ class FakePlan:
     passes: int = 1
     times: F64 | None = None
     transits: list[Transit] = field(default_factory=list)
+    obstacles: None = None
 
     @property
     def path(self) -> list[int]:
@@ -174,3 +177,23 @@ def test_a_pass_with_fewer_than_two_reachable_points_cannot_be_sprayed(chain: Ch
     q = np.tile(chain.mid, (3, 1))
     with pytest.raises(JobError, match="pass 1 has 1 reachable points"):
         SprayProgram.from_plan(FakePlan(q, np.array([False, True, False])), chain)  # type: ignore[arg-type]
+
+
+def test_the_approach_from_where_the_boom_is_is_checked_against_the_plan_cloud(
+        chain: Chain, cfg: Config) -> None:
+    """A block sits half-way along a slew from A to the plan's first point B: the approach from A
+    is reported as sweeping it, the approach from next to B is clear, and without a cloud
+    nothing is checked."""
+    a = chain.mid.copy()
+    b = a.copy()
+    b[chain.index("slew")] += 0.5 * chain.range[chain.index("slew")]
+    head = chain.frames(0.5 * (a + b))[5, :3, 3]
+    block = cube(head, 0.15, 7)
+    obst = Obstacles(block, np.tile([0.0, 0.0, -1.0], (len(block), 1)), cfg.spray.trajectory)
+    there = JointTrajectory.through([0.0, 1.0], np.stack([b, b + 0.01 * chain.range]))
+    prog = SprayProgram([there], [1.0], [2], 2, obst)
+    sweep = prog.approach_sweep(chain, a)
+    assert sweep is not None and sweep.start == -1 and sweep.closest_m < cfg.spray.trajectory.link_clearance_m
+    assert sweep.what.startswith("the move from the boom's posture now to point 0")
+    assert prog.approach_sweep(chain, b - 0.01 * chain.range) is None
+    assert SprayProgram([there], [1.0], [2], 2).approach_sweep(chain, a) is None
