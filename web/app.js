@@ -212,8 +212,9 @@ async function loadPlan() {
       + `${s.section_m[0]}–${s.section_m[1]} m, ${s.arcs} arcs × ${s.passes} passes, `
       + `${p.execution.duration_s} s, ${(100 * s.reachable).toFixed(1)} % reachable, predicted `
       + `${s.predicted_mean_mm} mm (CV ${(100 * s.predicted_cv).toFixed(1)} %)`
-      + (s.sweeping_moves ? `; ${s.sweeping_moves} of ${s.long_moves} long moves would sweep the `
-        + `boom within the link clearance of the cloud (watch the boom there)` : "");
+      + `; ${s.long_moves} transits (spray off), ${s.detours} round an obstacle`
+      + (s.sweeping_moves ? `; ${s.sweeping_moves} would sweep the boom within the link clearance `
+        + `of the cloud, no clear way round found (watch the boom there)` : "");
     $("plan-summary").classList.toggle("warn", Boolean(s.sweeping_moves));
   } catch (e) { $("plan-summary").textContent = e.message; }
 }

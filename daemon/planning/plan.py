@@ -52,7 +52,7 @@ from daemon.planning.surface import (
 )
 from daemon.planning.timing import Timing, time_path
 from daemon.planning.trajectory import JointPath, Obstacles, solve_joints
-from daemon.planning.transit import SweepingMove, Transit, plan_transits
+from daemon.planning.transit import Detours, SweepingMove, Transit, plan_transits, route_transits
 
 Hook = Callable[[str], None]
 
@@ -376,8 +376,14 @@ def plan_spray(surface: TargetSurface, solver: IKSolver, cfg: SprayConfig,
         idx = np.flatnonzero(reachable)
         reason[idx[~clear]] = np.array(why, dtype=object)[~clear]
         reachable[idx[~clear]] = False
-    transits = plan_transits(obstacles, solver.chain, joints.q, reachable, cfg.trajectory.max_joint_step,
-                             cfg.timing.limit_fraction, seed)
+    if obstacles is None:
+        transits = plan_transits(None, solver.chain, joints.q, reachable, cfg.trajectory.max_joint_step,
+                                 cfg.timing.limit_fraction, seed)
+    else:
+        transits, reachable, why = route_transits(Detours(solver.chain, obstacles), joints.q, reachable,
+                                                  list(reason), cfg.trajectory.max_joint_step,
+                                                  cfg.timing.limit_fraction, seed)
+        reason = np.array(why, dtype=object)
     step("clearance")
     timing, predicted, stats = lay_layer(geo, sched, joints.q, reachable, solver.chain, cfg, step, transits)
     return Plan(geo.region, sched, geo.path, joints, reachable, list(reason), timing, geo.grid,

@@ -72,5 +72,6 @@ def plan_summary(plan: Plan, chain: Chain) -> dict[str, Any]:
             "predicted_mean_mm": _num(st.mean_mm, 2), "predicted_cv": _num(st.cv, 4),
             "within_tolerance": _num(st.within_tolerance, 4),
             "covered_fraction": _num(st.covered, 4), "m3_per_m": _num(st.m3_per_m, 3),
-            "long_moves": plan.long_moves, "sweeping_moves": len(plan.sweeping),
+            "long_moves": plan.long_moves, "detours": sum(len(t.q) > 2 for t in plan.transits),
+            "sweeping_moves": len(plan.sweeping),
             "sweeping_closest_m": _num(min((m.closest_m for m in plan.sweeping), default=float("nan")), 3)}

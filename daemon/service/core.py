@@ -381,10 +381,9 @@ class Service:
             if p.sweeping:
                 worst = min(p.sweeping, key=lambda m: m.closest_m)
                 self.events.add("warning", "job", f"plan {job.id}: {len(p.sweeping)} of its "
-                                f"{p.long_moves} long moves (a reconfiguration between neighbouring "
-                                f"points) would sweep the boom within the link clearance of the cloud "
-                                f"on the way; the worst: {worst.what}. The postures are checked, the "
-                                "motion between them is not avoided yet: watch the boom there")
+                                f"{p.long_moves} transits (long moves, spray off) would sweep the boom "
+                                f"within the link clearance of the cloud on the way and no clear way "
+                                f"round was found; the worst: {worst.what}. Watch the boom there")
             self.view.send("show_path", p.path.positions, p.path.directions, p.reachable)
             shown = p.mask & np.isfinite(p.predicted_mm)
             self.view.send("show_thickness", p.grid.position[shown], p.predicted_mm[shown])

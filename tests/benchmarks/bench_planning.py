@@ -37,6 +37,7 @@ from daemon.planning.plan import Plan, lay_layer, plan_geometry, plan_schedule, 
 from daemon.planning.settings import SprayConfig, TrajectoryConfig
 from daemon.planning.sources import TruthFrame, surface_from_scan, surface_from_truth
 from daemon.planning.surface import TargetSurface, lining_angle
+from daemon.service.jobs import SprayProgram
 from drivers.lidar.scan import LABEL
 from drivers.sim.lidar import SimLidar, lidar_poses
 from drivers.sim.world import Truth, World, generate_world
@@ -170,11 +171,16 @@ def report_plan(name: str, plan: Plan, world: World, chain: Chain, normals: True
     print(f"  arcs with a joint step of more than {traj.max_joint_step * 100:.0f} % of a range inside them "
           f"(a reconfiguration mid-arc): {len(jumps)} of {len(plan.path.arcs)}"
           + (f" (arcs {', '.join(str(int(a)) for a in jumps)})" if len(jumps) else ""))
-    closest = (f"closest {min(m.closest_m for m in plan.sweeping):.2f} m; " if plan.sweeping else "")
-    print(f"  long moves (a joint over {traj.max_joint_step * 100:.0f} % of its range) between "
-          f"consecutive reachable points: {plan.long_moves}, of which {len(plan.sweeping)} would sweep "
-          f"a link or the nozzle within {traj.link_clearance_m:.2f} m of the cloud or behind the rock "
-          f"on the way ({closest}the postures themselves are checked)")
+    closest = (f" (closest {min(m.closest_m for m in plan.sweeping):.2f} m)" if plan.sweeping else "")
+    detours = [t for t in plan.transits if len(t.q) > 2]
+    program = SprayProgram.from_plan(plan, chain)
+    print(f"  transits (long moves, a joint over {traj.max_joint_step * 100:.0f} % of its range, between "
+          f"consecutive reachable points, and the approach; spray off, straight legs from rest to rest): "
+          f"{plan.long_moves}, {len(detours)} of them round an obstacle (via postures "
+          f"{sum(len(t.q) - 2 for t in detours)}), {len(plan.sweeping)} still sweeping a link or the "
+          f"nozzle within {traj.link_clearance_m:.2f} m of the cloud or behind the rock{closest}; "
+          f"{sum(t.duration for t in plan.transits if t.start >= 0) * plan.passes / 60:.1f} min of "
+          f"transit; the spray job runs the passes {max(program.slowdown):.2f}× the planned time")
     print(f"  largest joint step between neighbours: {chain.names[j]} {step[j] * 100:.1f} % of its "
           f"range; timing: {plan.timing.times[-1] * plan.passes / 60:.1f} min for all passes, "
           f"joint speed {plan.timing.speed_ratio * 100:.0f} % / accel "

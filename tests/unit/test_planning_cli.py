@@ -47,7 +47,7 @@ def test_plan_writes_the_plan_its_map_and_a_summary(setup: tuple[Path, Path], tm
     rc = main(["plan", str(scan), "--pose", json.dumps(POSE), "--config", str(conf), "-o", str(out)])
     assert rc == 0
     doc = json.loads(out.read_text())
-    assert set(doc) == {"axis", "passes", "coverage", "thickness", "timings_s"}
+    assert set(doc) == {"axis", "passes", "coverage", "thickness", "transits", "timings_s"}
     assert doc["thickness"]["map"] == "plan.png" and (tmp_path / "plan.png").stat().st_size > 10_000
     pts = doc["passes"][0]["points"]
     assert len(pts) > 50 and all((p["joints"] is None) == (not p["reachable"]) for p in pts)

@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 
 from daemon.config import Config
+from daemon.control.trajectory import rest_to_rest_s
 from daemon.kinematics.chain import Chain
 from daemon.planning.settings import SprayConfig
 from daemon.planning.trajectory import Obstacles
-from daemon.planning.transit import SweepingMove, plan_transits
+from daemon.planning.transit import Detours, SweepingMove, leg_clearance, plan_transits, route_transits
 from tests.unit.test_planning_scene import cube
 
 
@@ -85,3 +86,60 @@ def test_the_approach_from_the_boom_now_is_looked_at_too(chain: Chain, short: Sp
     n_long, moves = sweeping_moves(obst, chain, q, np.ones(2, dtype=bool), cfg.max_joint_step, start=a)
     assert n_long == 1 and [(m.start, m.end) for m in moves] == [(-1, 0)]
     assert moves[0].what.startswith("the move from the boom's posture now to point 0")
+
+
+def _slew_through_block(chain: Chain, cfg: SprayConfig) -> tuple[np.ndarray, np.ndarray, Obstacles]:
+    """Postures A and B half the slew's range apart, both clear of a block that the boom's head
+    passes through half-way along the straight move."""
+    a = chain.mid.copy()
+    b = a.copy()
+    b[chain.index("slew")] += 0.5 * chain.range[chain.index("slew")]
+    head = chain.frames(0.5 * (a + b))[5, :3, 3]
+    block = cube(head, 0.15, 7)
+    return a, b, Obstacles(block, np.tile([0.0, 0.0, -1.0], (len(block), 1)), cfg.trajectory)
+
+
+def test_a_detour_goes_round_what_the_straight_move_sweeps(chain: Chain, short: SprayConfig) -> None:
+    """The search finds via postures from A to B whose every straight leg keeps the link
+    clearance (looked at as the check looks at any leg), and the same ones again (seeded)."""
+    a, b, obst = _slew_through_block(chain, short)
+    limit = short.trajectory.link_clearance_m
+    assert leg_clearance(obst, chain, a[None], b[None])[0][0] < limit
+    via = Detours(chain, obst).find(a, b)
+    assert via is not None and len(via) >= 3
+    assert np.array_equal(via[0], a) and np.array_equal(via[-1], b)
+    assert (leg_clearance(obst, chain, via[:-1], via[1:])[0] >= limit).all()
+    assert np.all((via >= chain.lower - 1e-12) & (via <= chain.upper + 1e-12))
+    again = Detours(chain, obst).find(a, b)
+    assert again is not None and np.array_equal(again, via)
+
+
+def test_routed_transits_take_the_detour_and_are_timed_by_its_legs(chain: Chain, short: SprayConfig) -> None:
+    a, b, obst = _slew_through_block(chain, short)
+    q = np.stack([a, b, b + 0.01 * chain.range])
+    ok = np.ones(3, dtype=bool)
+    transits, reach, why = route_transits(Detours(chain, obst), q, ok, [None] * 3, short.trajectory.max_joint_step,
+                                          0.9)
+    assert reach.all() and why == [None] * 3
+    (t,) = transits
+    assert (t.start, t.end) == (0, 1) and t.sweep is None and len(t.q) >= 3
+    assert t.closest_m >= short.trajectory.link_clearance_m
+    assert np.allclose(t.seconds, rest_to_rest_s(t.q, 0.9 * chain.max_speed, 0.9 * chain.max_accel))
+
+
+def test_without_a_way_round_the_next_point_is_tried_and_otherwise_all_is_given_back(
+        chain: Chain, short: SprayConfig) -> None:
+    """No search (no rounds): from A the move to B sweeps; B becomes a hole with the reason when
+    the next point C is a short move from A; when every later point is as far, none is dropped
+    and the move stays reported as sweeping."""
+    a, b, obst = _slew_through_block(chain, short)
+    blind = Detours(chain, obst, rounds=0)
+    step = short.trajectory.max_joint_step
+    q = np.stack([a, b, a + 0.01 * chain.range])
+    transits, reach, why = route_transits(blind, q, np.ones(3, dtype=bool), [None] * 3, step, 0.9)
+    assert list(reach) == [True, False, True] and transits == []
+    assert why[1] is not None and why[1].startswith("transit: the move from point 0 to point 1")
+    q = np.stack([a, b, b + 0.01 * chain.range, b + 0.02 * chain.range])
+    transits, reach, why = route_transits(blind, q, np.ones(4, dtype=bool), [None] * 4, step, 0.9)
+    assert reach.all() and why == [None] * 4
+    assert [(t.start, t.end) for t in transits] == [(0, 1)] and transits[0].sweep is not None
