@@ -177,7 +177,7 @@ def run_track(cfg: Config, chain: Chain, controller: Mode | None, seed: int, ran
     controls = JointController(chain, cc.controller, modes, valve, dt, bending if ff.any() else None)
     # to the start, then hold there
     here = estimator.state.position if estimator.state is not None else q_probe
-    approach = JointTrajectory.move(chain, here, q_start, cc.experiment.approach_slowdown)
+    approach = JointTrajectory.legs(chain, np.stack([here, q_start]), cc.experiment.approach_slowdown)
     to_start = Executor(approach, cc.executor)
     to_start.start()
     run_executor(machine, estimator, controls, to_start, dt, approach.duration + 10.0)

@@ -141,10 +141,9 @@ class JointTrajectory:
         return self.scaled(factor * margin), factor * margin
 
     @classmethod
-    def move(cls, chain: Chain, q_from: ArrayLike, q_to: ArrayLike, slowdown: float = 1.0
-             ) -> JointTrajectory:
-        """A rest-to-rest move taking ``slowdown`` times the least time the joint limits allow
-        (at least a second)."""
-        q = np.stack([np.asarray(q_from, dtype=float), np.asarray(q_to, dtype=float)])
-        least = float(rest_to_rest_s(q, chain.max_speed, chain.max_accel)[0])
-        return cls.through([0.0, max(least * slowdown, 1.0)], q)
+    def legs(cls, chain: Chain, q: ArrayLike, slowdown: float = 1.0) -> JointTrajectory:
+        """Straight moves from rest to rest through the postures q (K ≥ 2, n), each taking
+        ``slowdown`` times the least time the joint limits allow (at least a second)."""
+        qq = np.asarray(q, dtype=float)
+        seconds = np.maximum(rest_to_rest_s(qq, chain.max_speed, chain.max_accel) * slowdown, 1.0)
+        return cls.through(np.concatenate([[0.0], np.cumsum(seconds)]), qq, np.ones(len(qq), dtype=bool))

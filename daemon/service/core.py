@@ -38,7 +38,7 @@ from daemon.planning.settings import SprayConfig, TargetConfig
 from daemon.service.events import Event, EventLog, Level
 from daemon.service.faults import AckRefused, Fault, FaultLatch
 from daemon.service.hardware import Hardware, SimHardware
-from daemon.service.jobs import Cancelled, PlanResult, SprayRun, make_plan, perceive
+from daemon.service.jobs import Cancelled, JobError, PlanResult, SprayRun, make_plan, perceive
 from daemon.service.loop import ControlLoop, Motion, tracking_error
 from daemon.service.machine import Command, Machine, Refused
 from daemon.service.store import Store, data_dir
@@ -47,6 +47,9 @@ from daemon.service.view import ViewFactory, ViewFeed, scene_view
 T = TypeVar("T")
 P = ParamSpec("P")
 R = TypeVar("R")
+
+# the boom may creep this share of a joint's range while its approach is checked off the lock
+_APPROACH_DRIFT = 0.01
 
 
 def locked(method: Callable[Concatenate[Service, P], R]) -> Callable[Concatenate[Service, P], R]:
@@ -389,27 +392,47 @@ class Service:
             self.view.send("show_thickness", p.grid.position[shown], p.predicted_mm[shown])
 
     @locked
-    def start_spray(self, plan_id: str | None) -> Job:
+    def _spray_request(self, plan_id: str | None) -> tuple[PlanRecord, F64]:
         self._guard("spray")
         plan = self.plan
         if plan is None or not self.machine.has_plan:
             raise Refused("cannot spray: no plan is loaded; plan first (POST /api/jobs/plan)")
         if plan_id is not None and plan_id != plan.id:
             raise Refused(f"cannot spray: plan {plan_id} is not the loaded plan ({plan.id})")
+        return plan, self._joints_now("spray")
+
+    async def start_spray(self, plan_id: str | None) -> Job:
+        """Start spraying the loaded plan. The approach from where the boom is to the plan's
+        first point is checked against the plan's cloud, with a detour round what the straight
+        move would sweep, on a worker thread (not holding the control loop's lock: a search can
+        take longer than a tick)."""
+        plan, q = self._spray_request(plan_id)
+        try:
+            approach = await asyncio.to_thread(plan.result.program.approach, self.chain, q)
+        except JobError as exc:
+            raise Refused(f"cannot spray: {exc}") from None
+        return self._start_spray(plan, approach)
+
+    @locked
+    def _start_spray(self, plan: PlanRecord, approach: F64) -> Job:
+        self._guard("spray")
+        if self.plan is not plan or not self.machine.has_plan:
+            raise Refused("cannot spray: the loaded plan changed while its approach was checked")
         q = self._joints_now("spray")
-        sweep = plan.result.program.approach_sweep(self.chain, q)
-        if sweep is not None:
-            raise Refused(f"cannot spray: {sweep.what} (the plan's cloud); move the boom clear "
-                          "or plan again from where it is")
+        moved = float(np.max(np.abs(q - approach[0]) / self.chain.range))
+        if moved > _APPROACH_DRIFT:
+            raise Refused(f"cannot spray: the boom moved ({moved * 100:.1f} % of a joint's range) "
+                          "while its approach was checked; try again with the boom still")
         job = self._new_job("spray")
         run = SprayRun(job.id, plan.id, plan.result.program, self.chain, q, self.cfg.daemon.jobs,
-                       self.cfg.control.executor)
+                       self.cfg.control.executor, approach)
         self.loop.start_motion(run)
         self.run = run
         self._started[job.id] = self.wall()
         self.machine.apply("spray")
+        detour = f" (approach round an obstacle, {len(approach) - 2} via postures)" if len(approach) > 2 else ""
         self.events.add("info", "job", f"spray job {job.id} started: plan {plan.id}, "
-                        f"{run.progress()['remaining_s']} s")
+                        f"{run.progress()['remaining_s']} s{detour}")
         return job
 
     @locked

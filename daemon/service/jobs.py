@@ -48,7 +48,7 @@ from daemon.planning.sources import surface_from_scan
 from daemon.planning.surface import PlanningError
 from daemon.planning.timing import pass_trajectory
 from daemon.planning.trajectory import Obstacles
-from daemon.planning.transit import SweepingMove, plan_transits
+from daemon.planning.transit import Detours, plan_transits
 from daemon.service.settings import JobsConfig
 from drivers.lidar.scan import Scan
 
@@ -84,12 +84,21 @@ class SprayProgram:
     planned_points: int
     obstacles: Obstacles | None = None
 
-    def approach_sweep(self, chain: Chain, q_now: F64) -> SweepingMove | None:
-        """Whether the straight approach from ``q_now`` to the first point would sweep the boom
-        within the link clearance of the plan's cloud (None: clear, or no cloud to check)."""
+    def approach(self, chain: Chain, q_now: F64) -> F64:
+        """The postures (K ≥ 2, n) of the approach from ``q_now`` to the first point: the
+        straight move where it is clear of the plan's cloud (or there is no cloud to check),
+        otherwise a detour round what it would sweep (:class:`Detours`); a :class:`JobError`
+        says what it would sweep where no clear way is found."""
         moves = plan_transits(self.obstacles, chain, self.start[None], np.ones(1, dtype=bool), -1.0,
                               1.0, q_now)
-        return moves[0].sweep if moves else None
+        sweep = moves[0].sweep if moves else None
+        if sweep is None or self.obstacles is None:
+            return np.stack([q_now, self.start])
+        via = Detours(chain, self.obstacles).find(q_now, self.start)
+        if via is None:
+            raise JobError(f"{sweep.what} (the plan's cloud), and no clear way round was found; "
+                           "move the boom clear or plan again from where it is")
+        return via
 
     @property
     def start(self) -> F64:
@@ -193,7 +202,10 @@ class SprayRun:
     """A spray job on the control loop: approach, hold, passes (see the module docstring)."""
 
     def __init__(self, job_id: str, plan_id: str, program: SprayProgram, chain: Chain,
-                 q_now: F64, jobs: JobsConfig, executor: ExecutorConfig):
+                 q_now: F64, jobs: JobsConfig, executor: ExecutorConfig, approach: F64 | None = None):
+        """``approach``: postures (K, n) from near ``q_now`` to the program's start, run as
+        straight legs from rest to rest (:meth:`SprayProgram.approach`); default the straight
+        move."""
         self.id = job_id
         self.plan_id = plan_id
         self.program = program
@@ -201,7 +213,8 @@ class SprayRun:
         self.jobs = jobs
         self.executor_cfg = executor
         start = program.start
-        segs = [Segment("approach", JointTrajectory.move(chain, q_now, start, jobs.approach_slowdown), False)]
+        legs = np.stack([q_now, start]) if approach is None else np.vstack([q_now, approach[1:]])
+        segs = [Segment("approach", JointTrajectory.legs(chain, legs, jobs.approach_slowdown), False)]
         if jobs.settle_s > 0:
             segs.append(Segment("settle", JointTrajectory.through([0.0, jobs.settle_s], [start, start]), False))
         n = len(program.passes)

@@ -14,7 +14,7 @@ from daemon.config import Config
 from daemon.control.trajectory import JointTrajectory, rest_to_rest_s
 from daemon.kinematics.chain import F64, Chain
 from daemon.planning.trajectory import Obstacles
-from daemon.planning.transit import Transit
+from daemon.planning.transit import Detours, Transit, leg_clearance
 from daemon.service.jobs import JobError, SprayProgram, SprayRun
 from tests.unit.test_planning_scene import cube
 from tests.unit.test_service_loop import Rig
@@ -179,11 +179,11 @@ def test_a_pass_with_fewer_than_two_reachable_points_cannot_be_sprayed(chain: Ch
         SprayProgram.from_plan(FakePlan(q, np.array([False, True, False])), chain)  # type: ignore[arg-type]
 
 
-def test_the_approach_from_where_the_boom_is_is_checked_against_the_plan_cloud(
+def test_the_approach_from_where_the_boom_is_goes_round_what_it_would_sweep(
         chain: Chain, cfg: Config) -> None:
     """A block sits half-way along a slew from A to the plan's first point B: the approach from A
-    is reported as sweeping it, the approach from next to B is clear, and without a cloud
-    nothing is checked."""
+    is a detour whose every leg keeps the link clearance, and the spray job runs it leg by leg;
+    from next to B it is the straight move; without a cloud nothing is checked."""
     a = chain.mid.copy()
     b = a.copy()
     b[chain.index("slew")] += 0.5 * chain.range[chain.index("slew")]
@@ -192,8 +192,31 @@ def test_the_approach_from_where_the_boom_is_is_checked_against_the_plan_cloud(
     obst = Obstacles(block, np.tile([0.0, 0.0, -1.0], (len(block), 1)), cfg.spray.trajectory)
     there = JointTrajectory.through([0.0, 1.0], np.stack([b, b + 0.01 * chain.range]))
     prog = SprayProgram([there], [1.0], [2], 2, obst)
-    sweep = prog.approach_sweep(chain, a)
-    assert sweep is not None and sweep.start == -1 and sweep.closest_m < cfg.spray.trajectory.link_clearance_m
-    assert sweep.what.startswith("the move from the boom's posture now to point 0")
-    assert prog.approach_sweep(chain, b - 0.01 * chain.range) is None
-    assert SprayProgram([there], [1.0], [2], 2).approach_sweep(chain, a) is None
+    limit = cfg.spray.trajectory.link_clearance_m
+    assert leg_clearance(obst, chain, a[None], b[None])[0][0] < limit
+    via = prog.approach(chain, a)
+    assert len(via) > 2 and np.array_equal(via[0], a) and np.allclose(via[-1], b)
+    assert (leg_clearance(obst, chain, via[:-1], via[1:])[0] >= limit).all()
+    run = SprayRun("j", "p", prog, chain, a, cfg.daemon.jobs, cfg.control.executor, via)
+    approach = run.segments[0].trajectory
+    assert np.allclose(approach.q, via) and approach.rest.all()
+    near = b - 0.01 * chain.range
+    assert np.array_equal(prog.approach(chain, near), np.stack([near, b]))
+    assert len(SprayProgram([there], [1.0], [2], 2).approach(chain, a)) == 2
+
+
+def test_an_approach_with_no_clear_way_is_refused_with_what_it_would_sweep(
+        chain: Chain, cfg: Config, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The same block, and the search finds nothing: the job is refused, saying what the straight
+    approach would sweep and what to do."""
+    a = chain.mid.copy()
+    b = a.copy()
+    b[chain.index("slew")] += 0.5 * chain.range[chain.index("slew")]
+    block = cube(chain.frames(0.5 * (a + b))[5, :3, 3], 0.15, 7)
+    obst = Obstacles(block, np.tile([0.0, 0.0, -1.0], (len(block), 1)), cfg.spray.trajectory)
+    there = JointTrajectory.through([0.0, 1.0], np.stack([b, b + 0.01 * chain.range]))
+    prog = SprayProgram([there], [1.0], [2], 2, obst)
+    monkeypatch.setattr(Detours, "find", lambda self, qa, qb: None)
+    with pytest.raises(JobError, match=r"the move from the boom's posture now to point 0 .* would sweep .* "
+                                       r"no clear way round was found; move the boom clear"):
+        prog.approach(chain, a)

@@ -34,4 +34,4 @@ async def plan(svc: Svc, body: Annotated[PlanRequest | None, Body()] = None) -> 
 @router.post("/spray", status_code=status.HTTP_202_ACCEPTED, response_model=JobAccepted)
 async def spray(svc: Svc, body: Annotated[SprayRequest | None, Body()] = None) -> JobAccepted:
     """Spray the loaded plan: approach, hold, every pass."""
-    return _accepted(svc, svc.start_spray(body.plan_id if body else None))
+    return _accepted(svc, await svc.start_spray(body.plan_id if body else None))
