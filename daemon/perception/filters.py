@@ -155,30 +155,3 @@ def seen_through(points: F64, sensor: F64, returns: F64, spacing: float, cell_sp
     end = np.searchsorted(keys, (cell_p + 1) * reach)
     beyond = end - np.searchsorted(keys, cell_p * reach + rng_p + beyond_m)
     return (in_cell >= 3) & (beyond >= 0.9 * in_cell)
-
-
-def stopped_share(directions: F64, comp: I64, spacing: float, cell_spacings: float,
-                  scan: I64 | None = None) -> F64:
-    """For returns with directions (N, 3) from their sensor and the component of each (−1: none),
-    the share of the rays in each return's direction that its component stops: over angular
-    cells ``cell_spacings`` × the scan's angular ``spacing`` wide, the component's returns in the
-    return's cell over all returns in it. A solid object (a duct, a vehicle, a person) stops
-    nearly every ray in its directions; dust in the air stops a few percent and the rest reach
-    the lining behind it, so a dust return is about alone in its cell (share ≈ 1 / rays per
-    cell) even where it touches a solid object's component; a cell counts at least half the rays
-    it holds at that spacing (where rays found nothing within range). ``scan`` (N,): which scan of a merged
-    cloud each return is from (cells are per scan: each scan's own rays). Returns (N,), NaN for
-    returns of no component."""
-    cell, n_cells = ray_cells(directions, spacing, cell_spacings)
-    if scan is not None:
-        cell = cell + np.asarray(scan, dtype=np.int64) * n_cells
-    ids, cell_c = np.unique(cell, return_inverse=True)
-    # at least half the rays a cell holds at the scan's spacing: where the rays found nothing
-    # within range (cropped, dropped out), a lone dust return must not stop "all" of them
-    total = np.maximum(np.bincount(cell_c, minlength=len(ids)), 0.5 * cell_spacings ** 2)
-    share = np.full(len(directions), np.nan)
-    mine = np.flatnonzero(comp >= 0)
-    _, pair_c, count = np.unique(comp[mine] * len(ids) + cell_c[mine], return_inverse=True,
-                                 return_counts=True)
-    share[mine] = count[pair_c] / total[cell_c[mine]]
-    return share

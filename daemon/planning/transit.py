@@ -196,11 +196,12 @@ class Detours:
 
     (Tried first and dropped, on a one-scan plan's 8 sweeping transits: one group of joints at
     a time in every order cleared 5, 3.6 s; the nozzle backed off the rock by 0.6–1 m along its
-    axis with the IK's clearance goal cleared 6; this search clears all 8 in 1.0 s.)
+    axis with the IK's clearance goal cleared 6; this search clears all 8 in 0.4 s with steps of
+    0.1 and joins within 0.4, 0.8 s with 0.06 and 0.25.)
     """
 
     def __init__(self, chain: Chain, obstacles: Obstacles, rounds: int = 60, batch: int = 16,
-                 step: float = 0.06, connect: float = 0.25, seed: int = 0):
+                 step: float = 0.1, connect: float = 0.4, seed: int = 0):
         self.chain = chain
         self.obstacles = obstacles
         self.limit = obstacles.cfg.link_clearance_m

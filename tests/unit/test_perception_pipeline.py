@@ -14,7 +14,7 @@ from daemon.config import Config
 from daemon.kinematics.chain import Chain
 from daemon.kinematics.geometry import angle_between
 from daemon.perception.design import load_design
-from daemon.perception.filters import angular_spacing, seen_through, stopped_share
+from daemon.perception.filters import angular_spacing, seen_through
 from daemon.perception.frame import transform
 from daemon.perception.pipeline import (
     NOISE,
@@ -165,41 +165,6 @@ def test_the_scan_spacing_of_a_large_scan_is_its_own_not_its_samples() -> None:
     rng = np.random.default_rng(10)
     d = rng.normal(size=(600_000, 3))
     assert abs(scan_spacing(d) / np.sqrt(4 * np.pi / len(d)) - 1.0) < 0.05
-
-
-def test_stopped_share_tells_a_solid_object_from_dust() -> None:
-    """Rays from the sensor in a cone: a plate stops every ray in its directions; dust stops 2 %
-    of them and the rest reach the wall behind it. A dust return is about alone in its cell of
-    about nine rays, so its share is about 1/9, far below the plate's and the 0.3 threshold."""
-    rng = np.random.default_rng(5)
-    d = rng.normal(size=(200_000, 3))
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    comp = np.full(len(d), -1)
-    plate = (d[:, 0] > 0.95) & (np.abs(d[:, 1]) < 0.2)
-    comp[plate] = 0
-    dust = ~plate & (rng.random(len(d)) < 0.02)
-    comp[dust] = 1
-    share = stopped_share(d, comp, angular_spacing(d), 3.0)
-    assert np.mean(share[plate]) > 0.9
-    assert np.mean(share[dust] < 0.3) > 0.95
-    assert np.isnan(share[comp < 0]).all()
-
-
-def test_stopped_share_counts_each_scan_of_a_merged_cloud_on_its_own_rays() -> None:
-    """The same directions in two scans: a component seen only in the second scan shares its
-    cells with the first scan's returns unless cells are per scan."""
-    rng = np.random.default_rng(6)
-    d = rng.normal(size=(20_000, 3))
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    dirs = np.vstack([d, d])
-    scan = np.repeat([0, 1], len(d))
-    comp = np.concatenate([np.full(len(d), -1), np.zeros(len(d), dtype=np.int64)])
-    spacing = angular_spacing(d)
-    per_scan = stopped_share(dirs, comp, spacing, 3.0, scan)
-    mixed = stopped_share(dirs, comp, spacing, 3.0)
-    # (below 1 where a cell holds fewer than half its expected rays: random directions)
-    assert np.nanmean(per_scan) > 0.8
-    assert 0.3 < np.nanmean(mixed) < 0.6
 
 
 def test_a_point_another_scan_saw_through_is_free_space() -> None:
