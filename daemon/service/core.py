@@ -35,10 +35,21 @@ from daemon.kinematics.solve import IKSolver
 from daemon.perception.pipeline import PART_LINING, ScanResult
 from daemon.planning.plan import warm_planner
 from daemon.planning.settings import SprayConfig, TargetConfig
+from daemon.planning.trajectory import Obstacles
 from daemon.service.events import Event, EventLog, Level
 from daemon.service.faults import AckRefused, Fault, FaultLatch
 from daemon.service.hardware import Hardware, SimHardware
-from daemon.service.jobs import Cancelled, JobError, PlanResult, SprayRun, make_plan, perceive
+from daemon.service.jobs import (
+    Cancelled,
+    JobError,
+    MoveRun,
+    PlanResult,
+    SprayRun,
+    approach_legs,
+    make_plan,
+    perceive,
+    scan_obstacles,
+)
 from daemon.service.loop import ControlLoop, Motion, tracking_error
 from daemon.service.machine import Command, Machine, Refused
 from daemon.service.store import Store, data_dir
@@ -136,6 +147,7 @@ class Service:
         self.scan: ScanRecord | None = None
         self.plan: PlanRecord | None = None
         self.run: SprayRun | None = None
+        self.move: MoveRun | None = None  # the scan job's move to a further scan pose
         self.reports: list[dict[str, Any]] = []
         self._started: dict[str, float] = {}
         self.closing = False
@@ -231,6 +243,11 @@ class Service:
             self._io.submit(self.store.save_latch, faults)
 
     def _motion_ended(self, motion: Motion, outcome: str) -> None:
+        if isinstance(motion, MoveRun):
+            # the scan job's move: the job goes on (or fails) on its own; an abort's stop is over
+            if self.machine.state in ("scanning", "stopping", "fault", "estop"):
+                self.machine.apply("move_done")
+            return
         run = self.run
         self.run = None
         if run is None or run is not motion:
@@ -307,14 +324,26 @@ class Service:
 
     async def _scan_job(self, job: Job, capture: Callable[[], Any], q: F64) -> None:
         error: Exception | None = None
+        poses = self.cfg.daemon.jobs.scan_poses
+        steps = 2 + 3 * len(poses)
         try:
-            job.progress("capturing", 0.1)
-            scan = await asyncio.to_thread(capture)
-            job.progress("perception", 0.5)
-            result = await asyncio.to_thread(perceive, self.cfg, self.chain, scan, q)
+            job.progress("capturing", 0.5 / steps)
+            taken, where = [await asyncio.to_thread(capture)], [q]
+            if poses:
+                job.progress("perception of the first scan", 1.0 / steps)
+                first = await asyncio.to_thread(perceive, self.cfg, self.chain, taken, where)
+                obstacles = await asyncio.to_thread(scan_obstacles, self.cfg, first)
+                for k, pose in enumerate(poses):
+                    q_next, shot = await self._scan_from(job, k, pose, obstacles, (2 + 3 * k) / steps)
+                    taken.append(await asyncio.to_thread(shot))
+                    where.append(q_next)
+            job.progress("perception", (steps - 1) / steps)
+            result = await asyncio.to_thread(perceive, self.cfg, self.chain, taken, where)
         except Exception as exc:
             error = exc
         with self.lock:
+            if self.move is not None and self.move.finished:
+                self.move = None
             if not self._current(job):
                 self.events.add("info", "job", f"scan {job.id} discarded (aborted)")
                 return
@@ -323,13 +352,53 @@ class Service:
                 self.machine.apply("scan_failed")
                 self.events.add("error", "job", f"scan {job.id} failed: {error}")
                 return
-            self.scan = ScanRecord(job.id, result, q, self.wall(), len(scan))
+            points = sum(len(t) for t in taken)
+            self.scan = ScanRecord(job.id, result, q, self.wall(), points)
             self.machine.apply("scan_done")
             lining = int(np.count_nonzero(result.part == PART_LINING))
-            self.events.add("info", "job", f"scan {job.id} done: {len(scan)} points, {lining} on "
+            views = f" from {len(taken)} poses (merged)" if len(taken) > 1 else ""
+            self.events.add("info", "job", f"scan {job.id} done: {points} points{views}, {lining} on "
                             "the lining")
             self.view.send("show_cloud", result.points)
             self.view.send("show_obstacles", np.zeros((0, 3)) if result.obstacles is None else result.obstacles)
+
+    async def _scan_from(self, job: Job, k: int, pose: list[float], obstacles: Obstacles, at: float
+                         ) -> tuple[F64, Callable[[], Any]]:
+        """Move the boom to further scan pose ``k`` clear of the first scan's cloud and take the
+        scan there: (the joints it was taken at, the capture to run)."""
+        target = np.asarray(pose, dtype=float)
+        name = f"scan pose {k + 2}"
+        if target.shape != (self.chain.n,) or not np.isfinite(target).all():
+            raise JobError(f"daemon.toml [jobs] scan_poses: {name} needs {self.chain.n} finite joint "
+                           f"values ({', '.join(self.chain.names)})")
+        if np.any(target < self.chain.lower) or np.any(target > self.chain.upper):
+            raise JobError(f"daemon.toml [jobs] scan_poses: {name} is outside the joints' limits")
+        with self.lock:
+            q_now = self._joints_now("scan")
+        job.progress(f"planning the move to {name}", at)
+        legs = await asyncio.to_thread(approach_legs, self.chain, obstacles, q_now, target, name,
+                                       "the first scan's cloud")
+        with self.lock:
+            if not self._current(job):
+                raise Cancelled(f"scan aborted before the move to {name}")
+            moved = float(np.max(np.abs(self._joints_now("scan") - legs[0]) / self.chain.range))
+            if moved > _APPROACH_DRIFT:
+                raise JobError(f"the boom moved ({moved * 100:.1f} % of a joint's range) while the move "
+                               f"to {name} was planned")
+            move = MoveRun(job.id, legs, self.chain, self.cfg.daemon.jobs, self.cfg.control.executor)
+            self.loop.start_motion(move)
+            self.move = move
+        job.progress(f"moving to {name}", at + 1.0 / (2 + 3 * len(self.cfg.daemon.jobs.scan_poses)))
+        while not move.finished:
+            await asyncio.sleep(0.05)
+        with self.lock:
+            self.move = None
+            if move.outcome != "done" or not self._current(job):
+                raise Cancelled(f"the move to {name} ended {move.outcome}")
+            if not move.settled:
+                raise JobError(f"the boom did not settle at {name} within "
+                               f"{self.cfg.daemon.jobs.settle_timeout_s:g} s")
+            return self._joints_now("scan"), self.hw.lidar_capture()
 
     def _spray_config(self, target: dict[str, Any]) -> SprayConfig:
         base = self.cfg.spray
@@ -463,6 +532,11 @@ class Service:
             self.job.cancel.set()
             self.events.add("warning", "job", f"{self.job.kind} {self.job.id} aborted")
             self.job = None
+        if state == "scanning" and self.move is not None and not self.move.finished:
+            self.move.abort()
+            self.events.add("warning", "job", "aborted while moving to a scan pose: controlled stop")
+            self.machine.apply("halt")
+            return
         self.machine.apply("abort")
 
     @locked

@@ -2,7 +2,10 @@
 
 - **Scan** (worker thread): the LiDAR's scan, taken where the boom is, into the base frame by the
   estimated joints and the mount (with the zeroing correction of ``[jobs] mount_rpy_deg``), then
-  perception's pipeline (:func:`perceive`).
+  perception's pipeline (:func:`perceive`). With ``[jobs] scan_poses`` the boom then moves to
+  each further pose (a :class:`MoveRun`, spray off, planned clear of the first scan's cloud by
+  :func:`approach_legs`) and scans again there, and the scans are merged: more of the rock seen
+  (a single view leaves arch shadows).
 - **Plan** (worker thread): the scan's lining through the planner (:func:`make_plan`), seeded
   with the boom's joints now; the result carries the plan file (the format ``shotcrete plan``
   writes), its summary and the :class:`SprayProgram` that executes it. Cancelled at the next
@@ -64,11 +67,36 @@ class Cancelled(Exception):
     """The job was aborted while it ran."""
 
 
-def perceive(cfg: Config, chain: Chain, scan: Scan, q: F64) -> ScanResult:
-    """A scan in the LiDAR's frame, taken with the boom at joints ``q``, through perception."""
+def perceive(cfg: Config, chain: Chain, taken: list[Scan], q: list[F64]) -> ScanResult:
+    """Scans in the LiDAR's frame, each taken with the boom at its joints in ``q``, through
+    perception (more than one: merged, :func:`daemon.perception.scans.perceive`)."""
     design = load_design(cfg.perception.design, cfg.directory)
-    return scans.perceive([scan.points], cfg.perception, design, chain, cfg.machine.lidar_mount,
-                          [q], cfg.daemon.jobs.mount_rpy_deg)
+    return scans.perceive([s.points for s in taken], cfg.perception, design, chain,
+                          cfg.machine.lidar_mount, q, cfg.daemon.jobs.mount_rpy_deg)
+
+
+def scan_obstacles(cfg: Config, result: ScanResult) -> Obstacles:
+    """What a move of the boom keeps clear of, from a scan: its surface and solid objects, as
+    the planner's clearance check sees them."""
+    return Obstacles(*surface_from_scan(result).clearance_cloud(), cfg.spray.trajectory)
+
+
+def approach_legs(chain: Chain, obstacles: Obstacles | None, q_from: F64, q_to: F64, target: str,
+                  cloud: str) -> F64:
+    """Postures (K ≥ 2, n) for a move from ``q_from`` to ``q_to`` (``target``, for the message)
+    with the spray off: the straight move where it is clear of ``obstacles`` (or there are none
+    to check), otherwise a detour round what it would sweep (:class:`Detours`); a
+    :class:`JobError` says what it would sweep (in ``cloud``) where no clear way is found."""
+    moves = plan_transits(obstacles, chain, q_to[None], np.ones(1, dtype=bool), -1.0, 1.0, q_from)
+    sweep = moves[0].sweep if moves else None
+    if sweep is None or obstacles is None:
+        return np.stack([q_from, q_to])
+    via = Detours(chain, obstacles).find(q_from, q_to)
+    if via is None:
+        what = sweep.what.split(" would sweep ", 1)[-1]
+        raise JobError(f"the move from the boom's posture now to {target} would sweep {what} "
+                       f"({cloud}), and no clear way round was found; move the boom clear first")
+    return via
 
 
 @dataclass(frozen=True)
@@ -85,20 +113,10 @@ class SprayProgram:
     obstacles: Obstacles | None = None
 
     def approach(self, chain: Chain, q_now: F64) -> F64:
-        """The postures (K ≥ 2, n) of the approach from ``q_now`` to the first point: the
-        straight move where it is clear of the plan's cloud (or there is no cloud to check),
-        otherwise a detour round what it would sweep (:class:`Detours`); a :class:`JobError`
-        says what it would sweep where no clear way is found."""
-        moves = plan_transits(self.obstacles, chain, self.start[None], np.ones(1, dtype=bool), -1.0,
-                              1.0, q_now)
-        sweep = moves[0].sweep if moves else None
-        if sweep is None or self.obstacles is None:
-            return np.stack([q_now, self.start])
-        via = Detours(chain, self.obstacles).find(q_now, self.start)
-        if via is None:
-            raise JobError(f"{sweep.what} (the plan's cloud), and no clear way round was found; "
-                           "move the boom clear or plan again from where it is")
-        return via
+        """The postures (K ≥ 2, n) of the approach from ``q_now`` to the first point
+        (:func:`approach_legs` on the plan's cloud)."""
+        return approach_legs(chain, self.obstacles, q_now, self.start, "the plan's first point",
+                             "the plan's cloud")
 
     @property
     def start(self) -> F64:
@@ -198,30 +216,22 @@ class Segment:
     stats: ErrorStats = field(default_factory=ErrorStats)
 
 
-class SprayRun:
-    """A spray job on the control loop: approach, hold, passes (see the module docstring)."""
+class SegmentRun:
+    """Segments of joint motion on the control loop, one :class:`Executor` at a time, each
+    starting on the tick the last one ends (so a pause always finds a running executor and stops
+    the boom along the path), the last held closed-loop until settled. The nozzle's pose from
+    the estimated joints is compared with the reference every tick; the errors along the
+    segments marked ``is_pass`` are kept."""
 
-    def __init__(self, job_id: str, plan_id: str, program: SprayProgram, chain: Chain,
-                 q_now: F64, jobs: JobsConfig, executor: ExecutorConfig, approach: F64 | None = None):
-        """``approach``: postures (K, n) from near ``q_now`` to the program's start, run as
-        straight legs from rest to rest (:meth:`SprayProgram.approach`); default the straight
-        move."""
+    def __init__(self, job_id: str, segments: list[Segment], chain: Chain, jobs: JobsConfig,
+                 executor: ExecutorConfig):
         self.id = job_id
-        self.plan_id = plan_id
-        self.program = program
         self.chain = chain
         self.jobs = jobs
         self.executor_cfg = executor
-        start = program.start
-        legs = np.stack([q_now, start]) if approach is None else np.vstack([q_now, approach[1:]])
-        segs = [Segment("approach", JointTrajectory.legs(chain, legs, jobs.approach_slowdown), False)]
-        if jobs.settle_s > 0:
-            segs.append(Segment("settle", JointTrajectory.through([0.0, jobs.settle_s], [start, start]), False))
-        n = len(program.passes)
-        segs += [Segment(f"pass {k + 1}/{n}", traj, True) for k, traj in enumerate(program.passes)]
-        self.segments = segs
+        self.segments = segments
         self.index = 0
-        self.executor = Executor(segs[0].trajectory, executor)
+        self.executor = Executor(segments[0].trajectory, executor)
         self.executor.start()
         self.settling_s = 0.0
         self.settled = True
@@ -264,8 +274,6 @@ class SprayRun:
                 self.settled = False
                 self.outcome = "done"
         elif not last and ex.phase in ("settling", "done"):
-            # the next segment starts on the tick this one ends, so a pause always finds a
-            # running executor and stops the boom along the path
             self.index += 1
             self.executor = Executor(self.segment.trajectory, self.executor_cfg)
             self.executor.start()
@@ -295,6 +303,36 @@ class SprayRun:
                 "fraction": round(min(done / total, 1.0), 4) if total > 0 else 1.0,
                 "elapsed_s": round(done, 1), "remaining_s": round(max(total - done, 0.0), 1),
                 "segment": self.index + 1, "segments": len(self.segments)}
+
+
+class MoveRun(SegmentRun):
+    """A move of the boom with the spray off (the scan job's move to another scan pose): straight
+    legs from rest to rest through the postures ``legs`` (K ≥ 2, n; planned clear of the cloud,
+    :func:`approach_legs`), held until settled."""
+
+    def __init__(self, job_id: str, legs: F64, chain: Chain, jobs: JobsConfig, executor: ExecutorConfig):
+        super().__init__(job_id, [Segment("move", JointTrajectory.legs(chain, legs, jobs.approach_slowdown),
+                                          False)], chain, jobs, executor)
+
+
+class SprayRun(SegmentRun):
+    """A spray job on the control loop: approach, hold, passes (see the module docstring)."""
+
+    def __init__(self, job_id: str, plan_id: str, program: SprayProgram, chain: Chain,
+                 q_now: F64, jobs: JobsConfig, executor: ExecutorConfig, approach: F64 | None = None):
+        """``approach``: postures (K, n) from near ``q_now`` to the program's start, run as
+        straight legs from rest to rest (:meth:`SprayProgram.approach`); default the straight
+        move."""
+        self.plan_id = plan_id
+        self.program = program
+        start = program.start
+        legs = np.stack([q_now, start]) if approach is None else np.vstack([q_now, approach[1:]])
+        segs = [Segment("approach", JointTrajectory.legs(chain, legs, jobs.approach_slowdown), False)]
+        if jobs.settle_s > 0:
+            segs.append(Segment("settle", JointTrajectory.through([0.0, jobs.settle_s], [start, start]), False))
+        n = len(program.passes)
+        segs += [Segment(f"pass {k + 1}/{n}", traj, True) for k, traj in enumerate(program.passes)]
+        super().__init__(job_id, segs, chain, jobs, executor)
 
     def report(self) -> dict[str, Any]:
         """The tracking part of the job's report: per pass and over all passes."""

@@ -3,6 +3,8 @@
 States: ``starting`` → ``idle`` (valves hold) → ``scanning`` → ``idle`` (a scan in hand) →
 ``planning`` → ``ready`` (plan loaded) → ``spraying`` ⇄ ``paused``; ``abort`` → ``stopping``
 (the controlled stop along the path, the boom still moving) → ``idle``; a finished job → ``idle``.
+A scan job that moves the boom to further scan poses is aborted the same way while it moves
+(``halt`` → ``stopping`` → ``move_done``).
 ``fault`` (latched, valves safe) and ``estop`` (the software E-stop, latched like a fault) can
 come from any state and leave only by ``ack`` (to ``ready`` if an unsprayed plan is loaded, else
 ``idle``). A plan is consumed by the spray job that runs it, so it is never sprayed twice by
@@ -20,8 +22,8 @@ from typing import Literal, get_args
 State = Literal["starting", "idle", "scanning", "planning", "ready", "spraying", "paused",
                 "stopping", "fault", "estop"]
 Command = Literal["started", "scan", "scan_done", "scan_failed", "plan", "plan_done",
-                  "plan_failed", "spray", "pause", "resume", "abort", "spray_done", "fault",
-                  "estop", "ack"]
+                  "plan_failed", "spray", "pause", "resume", "abort", "halt", "spray_done",
+                  "move_done", "fault", "estop", "ack"]
 STATES: tuple[State, ...] = get_args(State)
 COMMANDS: tuple[Command, ...] = get_args(Command)
 
@@ -56,7 +58,7 @@ class Machine:
         if s in ("fault", "estop"):
             if cmd == "ack":
                 return self._rest()
-            if cmd in ("scan_done", "scan_failed", "plan_done", "plan_failed", "spray_done"):
+            if cmd in ("scan_done", "scan_failed", "plan_done", "plan_failed", "spray_done", "move_done"):
                 return s  # a job ending after the trip: the latch still holds
             what = "the software E-stop is latched" if s == "estop" else "a fault is latched"
             raise Refused(f"cannot {_VERB.get(cmd, cmd)}: {what}; acknowledge it first (POST /api/ack)")
@@ -65,6 +67,9 @@ class Machine:
             ("idle", "scan"): "scanning", ("ready", "scan"): "scanning",
             ("scanning", "scan_done"): self._rest(), ("scanning", "scan_failed"): self._rest(),
             ("scanning", "abort"): self._rest(),
+            # aborting a scan while the boom moves to another scan pose: a controlled stop first
+            ("scanning", "halt"): "stopping", ("scanning", "move_done"): "scanning",
+            ("stopping", "move_done"): self._rest(),
             ("idle", "plan"): "planning", ("ready", "plan"): "planning",
             ("planning", "plan_done"): "ready", ("planning", "plan_failed"): self._rest(),
             ("planning", "abort"): self._rest(),

@@ -58,6 +58,8 @@ enabled = true
 port = {view_port}
 [store]
 data_dir = "{data_dir}"
+[jobs]
+scan_poses = []
 """
 
 

@@ -217,6 +217,6 @@ def test_an_approach_with_no_clear_way_is_refused_with_what_it_would_sweep(
     there = JointTrajectory.through([0.0, 1.0], np.stack([b, b + 0.01 * chain.range]))
     prog = SprayProgram([there], [1.0], [2], 2, obst)
     monkeypatch.setattr(Detours, "find", lambda self, qa, qb: None)
-    with pytest.raises(JobError, match=r"the move from the boom's posture now to point 0 .* would sweep .* "
-                                       r"no clear way round was found; move the boom clear"):
+    with pytest.raises(JobError, match=r"the move from the boom's posture now to the plan's first point "
+                                       r"would sweep .* no clear way round was found; move the boom clear"):
         prog.approach(chain, a)

@@ -55,6 +55,21 @@ def test_abort_of_a_scan_or_plan_returns_at_once() -> None:
     assert run(Machine(), "started", "scan", "scan_done", "plan", "abort").state == "idle"
 
 
+def test_a_scan_aborted_while_the_boom_moves_stops_first() -> None:
+    """While the scan job moves the boom to a further scan pose, an abort is a controlled stop:
+    stopping until the move has ended, then idle (or ready with a plan in hand); a move that ends
+    normally leaves the scan running."""
+    m = run(Machine(), "started", "scan", "move_done")
+    assert m.state == "scanning"
+    m = run(m, "halt")
+    assert m.state == "stopping"
+    with pytest.raises(Refused, match="wait for the running job"):
+        m.apply("scan")
+    assert run(m, "move_done").state == "idle"
+    m = run(Machine(), "started", "scan", "scan_done", "plan", "plan_done", "scan", "halt", "move_done")
+    assert m.state == "ready"
+
+
 def test_estop_refuses_motion_until_acknowledged() -> None:
     m = run(Machine(), "started", "scan", "scan_done", "plan", "plan_done", "estop")
     assert m.state == "estop"
