@@ -24,7 +24,7 @@ from scipy.spatial import cKDTree
 from daemon.kinematics.chain import F64, REVOLUTE, Chain
 
 _CELL_M = 0.15  # cell of the occupancy grid that answers "no rock within the bound"
-_PARALLEL_QUERIES = 4000  # more candidate queries than this go on two threads
+_PARALLEL_QUERIES = 1000  # more candidate queries than this go on two threads
 _GRID_PAD_M = 1.5  # the grid reaches at least this far beyond the rock
 _LEAF = 32  # k-d tree leaf size: a bounded query that finds nothing within its bound (most that pass
 # the grid screen) visits fewer nodes in larger leaves (16k queries: 0.14 s at 16, 0.10 s at 32)
@@ -128,6 +128,40 @@ class RockCloud:
         return d, idx
 
 
+class LinkSampler:
+    """Points along the boom's links, the same points for a posture whatever else is in the
+    batch: each segment between consecutive D-H frame origins sampled at fixed fractions, at most
+    ``sample_m`` apart at the segment's longest (over the joints' limits; a telescope's samples
+    spread as it extends). ``tip``: include the nozzle tip (the last origin)."""
+
+    def __init__(self, chain: Chain, sample_m: float, tip: bool = False):
+        F = chain.frames(np.stack([chain.lower, chain.upper]))[:, :, :3, 3]
+        longest = np.linalg.norm(np.diff(F, axis=1), axis=2).max(axis=0)
+        last = len(chain.links) - 1
+        samples = [(k, np.linspace(0.0, 1.0, int(np.ceil(L / sample_m)) + 1)[1:])
+                   for k, L in enumerate(longest) if L > 1e-9]
+        if not tip:
+            samples = [(k, f[f < 0.999] if k == last else f) for k, f in samples]
+        self.chain = chain
+        # sample s lies on segment seg[s] (frame seg to frame seg + 1) at fraction frac[s]
+        self.seg = np.ascontiguousarray(np.concatenate([np.full(len(f), k) for k, f in samples if len(f)]),
+                                        dtype=np.int64)
+        self.frac = np.ascontiguousarray(np.concatenate([f for _, f in samples if len(f)]), dtype=float)
+        self._kernel: tuple[Any, ...] | None = None
+
+    def __call__(self, q: F64) -> F64:
+        """The samples (S, N, 3) of postures q (N, n), by the compiled kernel (one walk of the
+        chain per posture)."""
+        if self._kernel is None:
+            # imported on first use: numba takes ~0.5 s to import
+            from daemon.kinematics.fixed_ik_jit import link_tables
+            from daemon.kinematics.redundant_jit import link_samples
+
+            self._kernel = link_samples, *link_tables(self.chain)
+        fn, links, par = self._kernel
+        return fn(np.ascontiguousarray(q, dtype=float), links, par, self.seg, self.frac)
+
+
 class Clearance:
     """Rock points (M, 3) with unit inward normals (M, 3) that the links keep ``margin_m`` from."""
 
@@ -142,19 +176,9 @@ class Clearance:
         self.rock = rock.subset(voxel_m, self.bound)
         self.chain = chain
         self.margin = float(margin_m)
-        # samples per segment, by fraction along it, from the longest the segment can be
-        F = chain.frames(np.stack([chain.lower, chain.upper]))[:, :, :3, 3]
-        longest = np.linalg.norm(np.diff(F, axis=1), axis=2).max(axis=0)
-        self.samples = [(k, np.linspace(0.0, 1.0, int(np.ceil(L / sample_m)) + 1)[1:])
-                        for k, L in enumerate(longest) if L > 1e-9]
         # the last segment ends at the nozzle tip, which the task puts at its stand-off
-        self.samples = [(k, f[f < 0.999] if k == len(chain.links) - 1 else f) for k, f in self.samples]
-        # sample s lies on segment seg[s] (frame seg to frame seg + 1) at fraction frac[s]
-        self.seg = np.concatenate([np.full(len(f), k) for k, f in self.samples if len(f)])
-        self.frac = np.concatenate([f for _, f in self.samples if len(f)])
-        self._seg = np.ascontiguousarray(self.seg, dtype=np.int64)
-        self._frac = np.ascontiguousarray(self.frac, dtype=float)
-        self._kernel: tuple[Any, ...] | None = None
+        self.sampler = LinkSampler(chain, sample_m)
+        self.seg, self.frac = self.sampler.seg, self.sampler.frac
 
     def _points(self, q: F64) -> tuple[F64, F64]:
         """Sample points (S, N, 3) and every D-H frame (N, L+1, 4, 4)."""
@@ -167,16 +191,8 @@ class Clearance:
         return np.transpose(pts, (1, 0, 2)), F
 
     def _samples(self, q: F64) -> F64:
-        """The link samples (S, N, 3) of postures q (N, n), by the compiled kernel (one walk of
-        the chain per posture; the same points as :meth:`_points`)."""
-        if self._kernel is None:
-            # imported on first use: numba takes ~0.5 s to import
-            from daemon.kinematics.fixed_ik_jit import link_tables
-            from daemon.kinematics.redundant_jit import link_samples
-
-            self._kernel = link_samples, *link_tables(self.chain)
-        fn, links, par = self._kernel
-        return fn(np.ascontiguousarray(q, dtype=float), links, par, self._seg, self._frac)
+        """The link samples (S, N, 3) of postures q (N, n) (the same points as :meth:`_points`)."""
+        return self.sampler(q)
 
     def gap(self, q: ArrayLike) -> F64:
         """Smallest clearance of any link sample, (N,) m (negative: behind the rock)."""

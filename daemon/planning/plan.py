@@ -50,11 +50,21 @@ from daemon.planning.surface import (
     lining_angle,
     target_region,
 )
-from daemon.planning.timing import Timing, time_path
+from daemon.planning.timing import Timing, pass_trajectory, time_path
 from daemon.planning.trajectory import JointPath, Obstacles, solve_joints
-from daemon.planning.transit import Detours, SweepingMove, Transit, plan_transits, route_transits
+from daemon.planning.transit import (
+    Detours,
+    SweepingMove,
+    Transit,
+    plan_transits,
+    route_transits,
+    sweeping_pieces,
+)
 
 Hook = Callable[[str], None]
+
+# rounds of looking at the executed spline between the transits (each may add transits)
+_PIECE_ROUNDS = 3
 
 
 @dataclass(frozen=True)
@@ -297,6 +307,14 @@ def plan_schedule(geo: Geometry, cfg: SprayConfig, deficits_only: bool) -> Sched
                     cfg.timing.nozzle_speed_m_s)
 
 
+def _asked(geo: Geometry, sched: Schedule, cfg: SprayConfig) -> F64:
+    """The nozzle speed asked at every point: the schedule's, for the spot on the surface when
+    the timing is along the surface (no faster than the configured nozzle speed)."""
+    if cfg.timing.speed_along == "surface":
+        return np.minimum(sched.speed * nozzle_per_surface(geo.path), cfg.timing.nozzle_speed_m_s)
+    return sched.speed
+
+
 def lay_layer(geo: Geometry, sched: Schedule, q: F64, reachable: NDArray[np.bool_], chain: Chain,
               cfg: SprayConfig, on_step: Hook | None = None, transits: Sequence[Transit] = ()
               ) -> tuple[Timing, F64, LayerStats]:
@@ -305,9 +323,7 @@ def lay_layer(geo: Geometry, sched: Schedule, q: F64, reachable: NDArray[np.bool
     (timing, thickness (S, A) mm NaN outside the target, statistics)."""
     step = on_step or (lambda _name: None)
     path, dep, grid, mask = geo.path, cfg.deposition, geo.grid, geo.mask
-    asked = sched.speed
-    if cfg.timing.speed_along == "surface":
-        asked = np.minimum(asked * nozzle_per_surface(path), cfg.timing.nozzle_speed_m_s)
+    asked = _asked(geo, sched, cfg)
     timing = time_path(path.positions, np.where(reachable[:, None], q, np.nan), asked,
                        chain.max_speed, chain.max_accel, cfg.timing, transits)
     step("timing")
@@ -315,7 +331,8 @@ def lay_layer(geo: Geometry, sched: Schedule, q: F64, reachable: NDArray[np.bool
     slow = timing.dt > cfg.timing.reconfigure_slowdown * ds / np.maximum(asked[:-1], 1e-9)
     off = np.zeros(len(path), dtype=bool)  # segments (by their first point) a transit spans
     for t in transits:
-        off[max(t.start, 0):t.end] = t.start >= 0
+        if t.start >= 0:
+            off[t.start:t.end] = True
     sprays = (path.spraying & reachable & np.append(reachable[1:], False) & ~np.append(slow, False)
               & ~off)
     samples = sample_path(path.positions, path.directions, timing.dt, sprays, dep)
@@ -349,6 +366,37 @@ def _obstacles(surface: TargetSurface, cfg: TrajectoryConfig, chain: Chain) -> O
     return obstacles
 
 
+def _routed(geo: Geometry, sched: Schedule, cfg: SprayConfig, chain: Chain, obstacles: Obstacles, q: F64,
+            reachable: NDArray[np.bool_], reason: list[str | None], seed: F64 | None
+            ) -> tuple[list[Transit], NDArray[np.bool_], list[str | None]]:
+    """The pass's transits routed round the cloud (:func:`route_transits`), then the executed
+    spline between them looked at (:func:`sweeping_pieces`, on the pass's timing): a piece that
+    would sweep becomes a transit too, and the pass is routed and timed again (up to
+    ``_PIECE_ROUNDS`` rounds; after the last, the pieces found are made transits unlooked-at by
+    the spline check, their straight legs looked at as every transit's are)."""
+    tc = cfg.trajectory
+    detours = Detours(chain, obstacles)
+    also: set[tuple[int, int]] = set()
+    for k in range(_PIECE_ROUNDS + 1):
+        transits, ok, why = route_transits(detours, q, reachable, reason, tc.max_joint_step,
+                                           cfg.timing.limit_fraction, seed, also)
+        if k == _PIECE_ROUNDS:
+            break
+        qq = np.where(ok[:, None], q, np.nan)
+        timing = time_path(geo.path.positions, qq, _asked(geo, sched, cfg), chain.max_speed,
+                           chain.max_accel, cfg.timing, transits)
+        traj, where = pass_trajectory(geo.path.positions, timing.times, qq, [t for t in transits if t.start >= 0])
+        run = np.flatnonzero(ok)
+        # a piece at a hole belongs to the move between the reachable points either side of it
+        new = {(int(run[np.searchsorted(run, m.start, side="right") - 1]), int(run[np.searchsorted(run, m.end)]))
+               for m in sweeping_pieces(obstacles, chain, traj, where, ok, transits,
+                                        2.0 * tc.link_clearance_m)} - also
+        if not new:
+            break
+        also |= new
+    return transits, ok, why
+
+
 def plan_spray(surface: TargetSurface, solver: IKSolver, cfg: SprayConfig,
                seed: F64 | None = None, required: Required | None = None,
                design_radius: Callable[[F64], F64] | None = None,
@@ -380,9 +428,8 @@ def plan_spray(surface: TargetSurface, solver: IKSolver, cfg: SprayConfig,
         transits = plan_transits(None, solver.chain, joints.q, reachable, cfg.trajectory.max_joint_step,
                                  cfg.timing.limit_fraction, seed)
     else:
-        transits, reachable, why = route_transits(Detours(solver.chain, obstacles), joints.q, reachable,
-                                                  list(reason), cfg.trajectory.max_joint_step,
-                                                  cfg.timing.limit_fraction, seed)
+        transits, reachable, why = _routed(geo, sched, cfg, solver.chain, obstacles, joints.q, reachable,
+                                           list(reason), seed)
         reason = np.array(why, dtype=object)
     step("clearance")
     timing, predicted, stats = lay_layer(geo, sched, joints.q, reachable, solver.chain, cfg, step, transits)

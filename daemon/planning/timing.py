@@ -88,6 +88,7 @@ def pass_trajectory(positions: F64, times: F64, q: F64, transits: Sequence[Trans
     ok = np.flatnonzero(~np.isnan(q[:, 0]))
     if len(ok) < 2:
         raise TrajectoryError(f"a pass needs two reachable points, it has {len(ok)}")
+    transits = [t for t in transits if t.start >= 0]  # the approach is not part of a pass
     qb = bridged(q, _arc_length(positions))
     keep = np.zeros(len(q), dtype=bool)
     keep[ok[0]:ok[-1] + 1] = True

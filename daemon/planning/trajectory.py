@@ -35,7 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from daemon.kinematics.chain import Chain
-from daemon.kinematics.clearance import Clearance, RockCloud
+from daemon.kinematics.clearance import Clearance, LinkSampler, RockCloud
 from daemon.kinematics.solve import IKSolver
 from daemon.planning.path import SprayPath
 from daemon.planning.settings import TrajectoryConfig
@@ -89,6 +89,7 @@ class Obstacles:
         self.bound = max(0.5, 2.0 * cfg.link_clearance_m, cfg.nozzle_clearance_m)
         self.rock = RockCloud(cloud, normals, voxel_m, self.bound)
         self._goal: tuple[Chain, Clearance] | None = None
+        self._links: LinkSampler | None = None
 
     def goal(self, chain: Chain) -> Clearance:
         """The IK's clearance goal for ``chain`` on this cloud (built once: it thins the cloud
@@ -104,18 +105,28 @@ class Obstacles:
         smallest signed gap of any link point (N,; negative behind the rock) and which link it is
         (capped at the search bound: farther is simply clear)."""
         n = len(q)
-        tip, _ = chain.nozzle(q)
-        d_tip, _ = self.rock.nearest(tip)
-        pts, link = link_points(chain, q, self.cfg.link_sample_m)
-        flat = pts.reshape(-1, 3)
+        sampler = self._sampler(chain)
+        pts = sampler(q)  # (S + 1, N, 3): the link samples, the nozzle tip last
+        flat = np.transpose(pts, (1, 0, 2)).reshape(-1, 3)
         d, idx = self.rock.nearest(flat)
-        near = np.isfinite(d)
-        signed = np.full(len(flat), np.inf)
-        signed[near] = self.rock.offsets(flat[near], idx[near])
-        behind = near & (signed < 0) & (-signed >= 0.7 * d)
-        gap = np.minimum(np.where(behind, -d, d), self.bound).reshape(n, -1)
+        d = d.reshape(n, -1)
+        d_tip, d_links = d[:, -1], d[:, :-1].reshape(-1)
+        near = np.isfinite(d_links)
+        links_flat = np.transpose(pts[:-1], (1, 0, 2)).reshape(-1, 3)
+        idx_links = idx.reshape(n, -1)[:, :-1].reshape(-1)
+        signed = np.full(len(links_flat), np.inf)
+        signed[near] = self.rock.offsets(links_flat[near], idx_links[near])
+        behind = near & (signed < 0) & (-signed >= 0.7 * d_links)
+        gap = np.minimum(np.where(behind, -d_links, d_links), self.bound).reshape(n, -1)
         worst = np.argmin(gap, axis=1)
-        return np.minimum(d_tip, self.bound), gap[np.arange(n), worst], link[worst]
+        return np.minimum(d_tip, self.bound), gap[np.arange(n), worst], sampler.seg[worst]
+
+    def _sampler(self, chain: Chain) -> LinkSampler:
+        """The points looked at along ``chain``'s links (``link_sample_m`` apart at most), the same
+        for a posture whatever else is in the batch, and the nozzle tip last."""
+        if self._links is None or self._links.chain is not chain:
+            self._links = LinkSampler(chain, self.cfg.link_sample_m, tip=True)
+        return self._links
 
     def check(self, chain: Chain, q: F64) -> tuple[NDArray[np.bool_], list[str | None]]:
         """(clear (N,), reason per point) for joint rows q (N, n) without NaN: the nozzle tip keeps
@@ -282,20 +293,3 @@ def _clear_from_neighbours(solver: IKSolver, P: F64, D: F64, q_path: F64,
         q[todo[better]] = res.q[better]
         gap[todo[better]] = new_gap[better]
     return q
-
-
-def link_points(chain: Chain, q: F64, sample_m: float) -> tuple[F64, NDArray[np.int64]]:
-    """Points along every link (segments between consecutive D-H frame origins), (N, K, 3), and
-    the link index of each of the K points."""
-    origins = chain.frames(q)[:, :, :3, 3]  # (N, L+1, 3)
-    seg_len = np.linalg.norm(np.diff(origins, axis=1), axis=2).max(axis=0)  # (L,)
-    pts, link = [], []
-    for k, length in enumerate(seg_len):
-        if length < 1e-9:
-            continue
-        m = int(np.ceil(length / sample_m)) + 1
-        f = np.linspace(0.0, 1.0, m)
-        a, b = origins[:, k], origins[:, k + 1]
-        pts.append(a[:, None, :] + f[None, :, None] * (b - a)[:, None, :])
-        link.append(np.full(m, k))
-    return np.concatenate(pts, axis=1), np.concatenate(link)

@@ -15,15 +15,22 @@ within the link clearance of the cloud or behind the rock is reported (:class:`S
 
 from __future__ import annotations
 
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from daemon.control.trajectory import rest_to_rest_s
+from daemon.control.trajectory import JointTrajectory, rest_to_rest_s
 from daemon.kinematics.chain import Chain
 from daemon.planning.surface import F64
 from daemon.planning.trajectory import Obstacles, link_gap
+
+# postures along a move are looked at so that no link point moves more than this share of the
+# link clearance between two: the behind-the-rock test changes within centimetres where a link
+# passes the edge of a point's cone (measured: a 3.5 cm sliver 0.29 m inside the duct that a
+# whole link clearance between postures stepped over)
+_CHORD_SHARE = 0.5
 
 
 @dataclass(frozen=True)
@@ -60,21 +67,17 @@ class Transit:
         return float(self.seconds.sum())
 
 
-def _sweep_postures(chain: Chain, qa: F64, qb: F64, limit: float
-                    ) -> tuple[NDArray[np.int64], F64, F64]:
-    """(move, fraction, chord) of postures along each joint-space move qa[k] → qb[k] (K, n): at
-    least one every π/8 of any revolute joint's turn, then intervals halved until no link point
-    moves more than ``limit`` between two consecutive postures of a move (the chord is then
-    within a few per cent of the arc: a near full turn of the roll is looked at along its
-    circle); ``chord``: how far the farthest link point moves from each posture to the next of
-    its move (0 after a move's last). A point along a link moves no farther than the farther of
-    the link's two frame origins, so the origins measure it."""
-    d = np.abs(qb - qa)
-    turn = np.max(np.where(chain.revolute, d, 0.0), axis=1)
-    m0 = np.maximum(2, np.ceil(turn / (np.pi / 8))).astype(np.int64)
-    which = np.repeat(np.arange(len(qa)), m0 + 1)
+def _sweep_postures(chain: Chain, at: Callable[[NDArray[np.int64], F64], F64], m0: NDArray[np.int64],
+                    limit: float) -> tuple[NDArray[np.int64], F64]:
+    """(move, fraction) of postures along K moves, ``at(move, fraction)`` giving the postures:
+    ``m0`` (K,) intervals to start with, then intervals halved until no link point moves more
+    than ``limit`` between two consecutive postures of a move (the chord is then within a few
+    per cent of the arc: a near full turn of the roll is looked at along its circle). A point
+    along a link moves no farther than the farther of the link's two frame origins, so the
+    origins measure it."""
+    which = np.repeat(np.arange(len(m0)), m0 + 1)
     f = np.concatenate([np.linspace(0.0, 1.0, k + 1) for k in m0])
-    origins = chain.frames(qa[which] + f[:, None] * (qb - qa)[which])[:, :, :3, 3]
+    origins = chain.frames(at(which, f))[:, :, :3, 3]
     for _ in range(16):
         chord = np.max(np.linalg.norm(np.diff(origins, axis=0), axis=2), axis=1)
         split = (which[1:] == which[:-1]) & (chord > limit)
@@ -82,67 +85,96 @@ def _sweep_postures(chain: Chain, qa: F64, qb: F64, limit: float
             break
         mid_w = which[:-1][split]
         mid_f = 0.5 * (f[:-1] + f[1:])[split]
-        mid_o = chain.frames(qa[mid_w] + mid_f[:, None] * (qb - qa)[mid_w])[:, :, :3, 3]
         which = np.concatenate([which, mid_w])
         f = np.concatenate([f, mid_f])
-        origins = np.concatenate([origins, mid_o])
+        origins = np.concatenate([origins, chain.frames(at(mid_w, mid_f))[:, :, :3, 3]])
         order = np.lexsort((f, which))
         which, f, origins = which[order], f[order], origins[order]
-    chord = np.max(np.linalg.norm(np.diff(origins, axis=0), axis=2), axis=1)
-    chord = np.append(np.where(which[1:] == which[:-1], chord, 0.0), 0.0)
-    return which, f, chord
+    return which, f
+
+
+def _worst(obstacles: Obstacles, chain: Chain, which: NDArray[np.int64], q: F64, moves: int
+           ) -> tuple[F64, F64, F64, NDArray[np.int64]]:
+    """Per move (``which``: the move of each posture q): the smallest clearance margin (the
+    nozzle's distance less what it keeps over the link clearance, or a link's signed gap) and,
+    where it is smallest, the nozzle's distance, the links' gap and which link."""
+    c = obstacles.cfg
+    tip, gap, link = obstacles.margins(chain, q)
+    worst = np.minimum(tip - (c.nozzle_clearance_m - c.link_clearance_m), gap)
+    order = np.lexsort((worst, which))
+    pick = order[np.searchsorted(which[order], np.arange(moves))]
+    return worst[pick], tip[pick], gap[pick], link[pick]
 
 
 def leg_clearance(obstacles: Obstacles, chain: Chain, qa: F64, qb: F64
                   ) -> tuple[F64, F64, F64, NDArray[np.int64]]:
-    """For straight joint-space legs qa[k] → qb[k] (K, n): the smallest clearance on each (K,:
-    the nozzle's distance to the cloud or a link's signed gap, whichever is smaller) and, at the
-    posture where it is smallest, the nozzle's distance, the links' gap and which link that is.
+    """For straight joint-space legs qa[k] → qb[k] (K, n), looked at at postures at least one
+    every π/8 of any revolute joint's turn and so many that no link point moves more than half
+    the link clearance between two (``_CHORD_SHARE``): the smallest clearance margin on each (K,; clear where it is at
+    least ``link_clearance_m``: the links keep that, the nozzle ``nozzle_clearance_m``) and, at
+    the posture where it is smallest, the nozzle's distance, the links' gap and which link.
 
-    Not every posture along a leg is looked up: a posture whose clearance is g certifies its
-    neighbours along the leg up to g − link clearance of link-point travel (no link point can
-    have come nearer than the link clearance there), so the look-ups start with every fourth
-    posture and the ends, and go on only where the bubbles of those looked up leave a posture
-    uncertain. For a clear leg the figure is the smallest clearance of the postures looked up
-    (at least the link clearance)."""
-    limit = obstacles.cfg.link_clearance_m
-    which, f, chord = _sweep_postures(chain, qa, qb, limit)
-    n = len(which)
-    rows = np.arange(n)
-    first = np.searchsorted(which, which)
-    last = np.searchsorted(which, which, side="right") - 1
-    travel = np.cumsum(chord) - chord  # link-point travel from the first posture, along all legs
-    worst = np.full(n, np.nan)
-    tip = np.full(n, np.inf)
-    gap = np.full(n, np.inf)
-    link = np.zeros(n, dtype=np.int64)
-    todo = (rows == first) | (rows == last) | ((rows - first) % 4 == 0)
-    while todo.any():
-        idx = np.flatnonzero(todo)
-        q = qa[which[idx]] + f[idx, None] * (qb - qa)[which[idx]]
-        tip[idx], gap[idx], link[idx] = obstacles.margins(chain, q)
-        worst[idx] = np.minimum(tip[idx], gap[idx])
-        seen = ~np.isnan(worst)
-        # the nearest posture looked up on either side within the leg (a leg's ends always are)
-        left = np.maximum.accumulate(np.where(seen, rows, 0))
-        right = np.minimum.accumulate(np.where(seen, rows, n - 1)[::-1])[::-1]
-        bound = np.maximum(worst[left] - (travel - travel[left]), worst[right] - (travel[right] - travel))
-        todo = ~seen & (bound < limit)
-    seen = ~np.isnan(worst)
-    key = np.where(seen, worst, np.inf)
-    order = np.lexsort((key, which))
-    pick = order[np.searchsorted(which[order], np.arange(len(qa)))]
-    return worst[pick], tip[pick], gap[pick], link[pick]
+    Every posture is looked up: a link point's signed gap jumps where it comes within the search
+    bound of a point it lies behind, so a posture's clearance says nothing about its neighbours'
+    (a bubble certification tried here passed postures 0.49 m behind the rock)."""
+    turn = np.max(np.where(chain.revolute, np.abs(qb - qa), 0.0), axis=1)
+    m0 = np.maximum(2, np.ceil(turn / (np.pi / 8))).astype(np.int64)
+
+    def at(w: NDArray[np.int64], f: F64) -> F64:
+        return qa[w] + f[:, None] * (qb - qa)[w]
+
+    which, f = _sweep_postures(chain, at, m0, _CHORD_SHARE * obstacles.cfg.link_clearance_m)
+    return _worst(obstacles, chain, which, at(which, f), len(qa))
+
+
+def sweeping_pieces(obstacles: Obstacles, chain: Chain, traj: JointTrajectory, where: NDArray[np.int64],
+                    reachable: NDArray[np.bool_], transits: Sequence[Transit], min_travel_m: float
+                    ) -> list[SweepingMove]:
+    """The pieces of a pass's executed trajectory (``traj``, its knots' path indices ``where``;
+    :func:`daemon.planning.timing.pass_trajectory`) between consecutive path points, other than
+    the transits' legs (looked at already), that would come within the clearance, looked at at
+    postures along the spline itself: every piece that starts or ends at a hole (a point of the
+    path without ``reachable`` joints, which the spline crosses on bridged joints), and every
+    other piece along which a link point travels more than ``min_travel_m`` (a shorter one stays
+    close to its two checked ends)."""
+    legs = {(t.start, t.end) for t in transits if len(t.q) == 2}
+    a, b = where[:-1], where[1:]
+    spline = (a >= 0) & (b >= 0) & np.array([(int(x), int(y)) not in legs for x, y in zip(a, b, strict=True)],
+                                            dtype=bool)
+    hole = spline & (~reachable[np.maximum(a, 0)] | ~reachable[np.maximum(b, 0)])
+    origins = chain.frames(traj.q)[:, :, :3, 3]
+    travel = np.max(np.linalg.norm(np.diff(origins, axis=0), axis=2), axis=1)
+    look = np.flatnonzero(hole | (spline & (travel > min_travel_m)))
+    if look.size == 0:
+        return []
+    t0, dt = traj.times[look], np.diff(traj.times)[look]
+
+    def at(w: NDArray[np.int64], f: F64) -> F64:
+        return np.asarray(traj.spline(t0[w] + f * dt[w]))
+
+    which, f = _sweep_postures(chain, at, np.full(len(look), 2), _CHORD_SHARE * obstacles.cfg.link_clearance_m)
+    worst, tip, gap, link = _worst(obstacles, chain, which, at(which, f), len(look))
+    names = [lk.name for lk in chain.links]
+    out = []
+    for g in np.flatnonzero(worst < obstacles.cfg.link_clearance_m):
+        i, j = int(a[look[g]]), int(b[look[g]])
+        what = (f"the nozzle {tip[g]:.2f} m from the cloud" if worst[g] < gap[g]
+                else f"link {link_gap(names[link[g]], gap[g])}")
+        out.append(SweepingMove(i, j, 0.0, float(min(tip[g], gap[g])),
+                                f"the spline from point {i} to point {j} would sweep {what}"))
+    return out
 
 
 def plan_transits(obstacles: Obstacles | None, chain: Chain, q: F64, reachable: NDArray[np.bool_],
-                  max_step: float, limit_fraction: float, start: F64 | None = None
-                  ) -> list[Transit]:
+                  max_step: float, limit_fraction: float, start: F64 | None = None,
+                  also: Collection[tuple[int, int]] = ()) -> list[Transit]:
     """The transits of a pass with joints ``q`` (N, n; rows used where ``reachable``): every
     move between consecutive reachable points where a joint steps more than ``max_step`` of its
-    range, and, with ``start`` (the boom's joints now), the approach from there to the first
-    point (start −1). Their legs run at ``limit_fraction`` of the joints' speed and acceleration
-    limits. Without ``obstacles`` (the clearance check off) nothing is looked at along them."""
+    range or that ``also`` names (start, end: pieces of the executed spline that would come too
+    near the cloud), and, with ``start`` (the boom's joints now), the approach from there to the
+    first point (start −1). Their legs run at ``limit_fraction`` of the joints' speed and
+    acceleration limits. Without ``obstacles`` (the clearance check off) nothing is looked at
+    along them."""
     run = np.flatnonzero(reachable)
     q = np.asarray(q, dtype=float)
     if start is not None and len(run):
@@ -151,8 +183,11 @@ def plan_transits(obstacles: Obstacles | None, chain: Chain, q: F64, reachable: 
         run = np.concatenate([[len(q) - 1], run])
     if len(run) < 2:
         return []
+    src = np.where(run[:-1] == len(q) - 1, -1, run[:-1]) if start is not None else run[:-1]
+    dst = run[1:]
     rel = np.abs(np.diff(q[run], axis=0)) / chain.range
-    long = np.flatnonzero(rel.max(axis=1) > max_step)
+    named = np.array([(int(a), int(b)) in set(also) for a, b in zip(src, dst, strict=True)], dtype=bool)
+    long = np.flatnonzero((rel.max(axis=1) > max_step) | named)
     if long.size == 0:
         return []
     names = [lk.name for lk in chain.links]
@@ -167,19 +202,19 @@ def plan_transits(obstacles: Obstacles | None, chain: Chain, q: F64, reachable: 
     vmax, amax = chain.max_speed * limit_fraction, chain.max_accel * limit_fraction
     out: list[Transit] = []
     for g, k in enumerate(long):
-        approach = start is not None and k == 0
-        src, dst = (-1 if approach else int(run[k])), int(run[k + 1])
+        a, b = int(src[k]), int(dst[k])
         legs = np.stack([qa[g], qb[g]])
+        closest = float(min(tip[g], gap[g]))
         sweep = None
         if worst[g] < limit:
             j = int(np.argmax(rel[k]))
-            what = (f"the nozzle {tip[g]:.2f} m from the cloud" if tip[g] <= gap[g]
+            what = (f"the nozzle {tip[g]:.2f} m from the cloud" if worst[g] < gap[g]
                     else f"link {link_gap(names[link[g]], gap[g])}")
-            origin = "the boom's posture now" if approach else f"point {src}"
-            sweep = SweepingMove(src, dst, float(rel[k, j]), float(worst[g]),
-                                 f"the move from {origin} to point {dst} ({chain.names[j]} "
+            origin = "the boom's posture now" if a < 0 else f"point {a}"
+            sweep = SweepingMove(a, b, float(rel[k, j]), closest,
+                                 f"the move from {origin} to point {b} ({chain.names[j]} "
                                  f"{rel[k, j] * 100:.0f} % of its range) would sweep {what}")
-        out.append(Transit(src, dst, legs, rest_to_rest_s(legs, vmax, amax), float(worst[g]), sweep))
+        out.append(Transit(a, b, legs, rest_to_rest_s(legs, vmax, amax), closest, sweep))
     return out
 
 
@@ -210,11 +245,16 @@ class Detours:
         self.step = step
         self.connect = connect
         self.seed = seed
+        self._found: dict[bytes, F64 | None] = {}
 
     def find(self, qa: F64, qb: F64) -> F64 | None:
-        """Postures (K ≥ 3, n) from qa to qb with every straight leg clear, or None."""
-        found = self._search(qa, qb)
-        return None if found is None else self._thinned(found)
+        """Postures (K ≥ 3, n) from qa to qb with every straight leg clear, or None (each pair
+        searched once)."""
+        key = qa.tobytes() + qb.tobytes()
+        if key not in self._found:
+            found = self._search(qa, qb)
+            self._found[key] = None if found is None else self._thinned(found)
+        return self._found[key]
 
     def _clear(self, a: F64, b: F64) -> NDArray[np.bool_]:
         return leg_clearance(self.obstacles, self.chain, a, b)[0] >= self.limit
@@ -278,13 +318,16 @@ class Detours:
 
 def route_transits(detours: Detours, q: F64, reachable: NDArray[np.bool_], reason: list[str | None],
                    max_step: float, limit_fraction: float, start: F64 | None = None,
-                   max_drops: int = 3) -> tuple[list[Transit], NDArray[np.bool_], list[str | None]]:
-    """The pass's transits with a detour (:class:`Detours`) wherever the straight leg would
-    sweep; and the reachability and reasons after it.
+                   also: Collection[tuple[int, int]] = (), max_drops: int = 3
+                   ) -> tuple[list[Transit], NDArray[np.bool_], list[str | None]]:
+    """The pass's transits (:func:`plan_transits`) with a detour (:class:`Detours`) wherever the
+    straight leg would sweep; and the reachability and reasons after it.
 
     Where no detour is found, the transit's end point becomes a hole (with the reason) and the
     move to the next reachable point is tried, up to ``max_drops`` points; if none of those
-    helps, the points are given back and the transit stays as it was, reported as sweeping."""
+    helps, the points are given back and the transit stays as it was, reported as sweeping. The
+    approach (start −1) never costs points: the spray job plans its own from wherever the boom
+    is when it starts."""
     chain = detours.chain
     ok = np.array(reachable, dtype=bool, copy=True)
     why = list(reason)
@@ -295,15 +338,17 @@ def route_transits(detours: Detours, q: F64, reachable: NDArray[np.bool_], reaso
     def posture(i: int) -> F64:
         return q[i] if i >= 0 else np.asarray(start, dtype=float)
 
-    while True:
-        transits = plan_transits(detours.obstacles, chain, q, ok, max_step, limit_fraction, start)
-        stuck = []
+    def searched() -> list[Transit]:
+        transits = plan_transits(detours.obstacles, chain, q, ok, max_step, limit_fraction, start, also)
         for t in transits:
             if t.sweep is not None and (t.start, t.end) not in found:
                 found[(t.start, t.end)] = detours.find(posture(t.start), q[t.end])
-            if t.sweep is not None and found[(t.start, t.end)] is None:
-                stuck.append(t)
-        more = [t for t in stuck if len(dropped.get(t.start, [])) < max_drops]
+        return transits
+
+    while True:
+        transits = searched()
+        stuck = [t for t in transits if t.sweep is not None and found[(t.start, t.end)] is None]
+        more = [t for t in stuck if t.start >= 0 and len(dropped.get(t.start, [])) < max_drops]
         if not more:
             break
         # one at a time, in order: dropping a point also takes away the move that leaves it
@@ -320,13 +365,15 @@ def route_transits(detours: Detours, q: F64, reachable: NDArray[np.bool_], reaso
             ok[i], why[i] = True, reason[i]
             restored = True
     if restored:
-        transits = plan_transits(detours.obstacles, chain, q, ok, max_step, limit_fraction, start)
+        transits = searched()
     out = []
     for t in transits:
         via = found.get((t.start, t.end)) if t.sweep is not None else None
-        if via is None:
-            out.append(t)
-            continue
-        w = leg_clearance(detours.obstacles, chain, via[:-1], via[1:])[0]
-        out.append(Transit(t.start, t.end, via, rest_to_rest_s(via, vmax, amax), float(w.min())))
+        if via is not None:
+            # looked at once more as the legs of this transit (the same points as in the search)
+            w, tip, gap, _ = leg_clearance(detours.obstacles, chain, via[:-1], via[1:])
+            if w.min() >= detours.limit:
+                t = Transit(t.start, t.end, via, rest_to_rest_s(via, vmax, amax),
+                            float(np.minimum(tip, gap).min()))
+        out.append(t)
     return out, ok, why
