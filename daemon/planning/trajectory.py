@@ -106,19 +106,16 @@ class Obstacles:
         (capped at the search bound: farther is simply clear)."""
         n = len(q)
         sampler = self._sampler(chain)
-        pts = sampler(q)  # (S + 1, N, 3): the link samples, the nozzle tip last
+        pts = sampler(q)  # (S, N, 3): the link samples, the nozzle tip (a link's end too) last
         flat = np.transpose(pts, (1, 0, 2)).reshape(-1, 3)
         d, idx = self.rock.nearest(flat)
-        d = d.reshape(n, -1)
-        d_tip, d_links = d[:, -1], d[:, :-1].reshape(-1)
-        near = np.isfinite(d_links)
-        links_flat = np.transpose(pts[:-1], (1, 0, 2)).reshape(-1, 3)
-        idx_links = idx.reshape(n, -1)[:, :-1].reshape(-1)
-        signed = np.full(len(links_flat), np.inf)
-        signed[near] = self.rock.offsets(links_flat[near], idx_links[near])
-        behind = near & (signed < 0) & (-signed >= 0.7 * d_links)
-        gap = np.minimum(np.where(behind, -d_links, d_links), self.bound).reshape(n, -1)
+        near = np.isfinite(d)
+        signed = np.full(len(flat), np.inf)
+        signed[near] = self.rock.offsets(flat[near], idx[near])
+        behind = near & (signed < 0) & (-signed >= 0.7 * d)
+        gap = np.minimum(np.where(behind, -d, d), self.bound).reshape(n, -1)
         worst = np.argmin(gap, axis=1)
+        d_tip = d.reshape(n, -1)[:, -1]
         return np.minimum(d_tip, self.bound), gap[np.arange(n), worst], sampler.seg[worst]
 
     def _sampler(self, chain: Chain) -> LinkSampler:

@@ -46,6 +46,7 @@ from daemon.service.jobs import (
     PlanResult,
     SprayRun,
     approach_legs,
+    drift_m,
     make_plan,
     perceive,
     scan_obstacles,
@@ -59,8 +60,7 @@ T = TypeVar("T")
 P = ParamSpec("P")
 R = TypeVar("R")
 
-# the boom may creep this share of a joint's range while its approach is checked off the lock
-_APPROACH_DRIFT = 0.01
+
 
 
 def locked(method: Callable[Concatenate[Service, P], R]) -> Callable[Concatenate[Service, P], R]:
@@ -381,10 +381,10 @@ class Service:
         with self.lock:
             if not self._current(job):
                 raise Cancelled(f"scan aborted before the move to {name}")
-            moved = float(np.max(np.abs(self._joints_now("scan") - legs[0]) / self.chain.range))
-            if moved > _APPROACH_DRIFT:
-                raise JobError(f"the boom moved ({moved * 100:.1f} % of a joint's range) while the move "
-                               f"to {name} was planned")
+            moved = drift_m(self.chain, self._joints_now("scan"), legs[0])
+            if moved > self.cfg.daemon.jobs.approach_drift_m:
+                raise JobError(f"the boom moved ({moved * 1000:.0f} mm at a link) while the move to {name} "
+                               "was planned")
             move = MoveRun(job.id, legs, self.chain, self.cfg.daemon.jobs, self.cfg.control.executor)
             self.loop.start_motion(move)
             self.move = move
@@ -488,10 +488,10 @@ class Service:
         if self.plan is not plan or not self.machine.has_plan:
             raise Refused("cannot spray: the loaded plan changed while its approach was checked")
         q = self._joints_now("spray")
-        moved = float(np.max(np.abs(q - approach[0]) / self.chain.range))
-        if moved > _APPROACH_DRIFT:
-            raise Refused(f"cannot spray: the boom moved ({moved * 100:.1f} % of a joint's range) "
-                          "while its approach was checked; try again with the boom still")
+        moved = drift_m(self.chain, q, approach[0])
+        if moved > self.cfg.daemon.jobs.approach_drift_m:
+            raise Refused(f"cannot spray: the boom moved ({moved * 1000:.0f} mm at a link) while its "
+                          "approach was checked; try again with the boom still")
         job = self._new_job("spray")
         run = SprayRun(job.id, plan.id, plan.result.program, self.chain, q, self.cfg.daemon.jobs,
                        self.cfg.control.executor, approach)

@@ -81,6 +81,14 @@ def scan_obstacles(cfg: Config, result: ScanResult) -> Obstacles:
     return Obstacles(*surface_from_scan(result).clearance_cloud(), cfg.spray.trajectory)
 
 
+def drift_m(chain: Chain, q: F64, q_checked: F64) -> float:
+    """How far (m) the boom's links are from where a checked move starts: the largest
+    displacement of a D-H frame origin between the postures (a point along a link moves no
+    farther than the farther of its two origins)."""
+    o = chain.frames(np.stack([q, q_checked]))[:, :, :3, 3]
+    return float(np.max(np.linalg.norm(o[0] - o[1], axis=1)))
+
+
 def approach_legs(chain: Chain, obstacles: Obstacles | None, q_from: F64, q_to: F64, target: str,
                   cloud: str) -> F64:
     """Postures (K ≥ 2, n) for a move from ``q_from`` to ``q_to`` (``target``, for the message)

@@ -94,6 +94,10 @@ class JobsConfig(StrictModel):
         10.0, gt=0.0, le=120.0, description="the last pass ends after this long settling, settled or not")
     mount_rpy_deg: tuple[float, float, float] = Field(
         (0.0, 0.0, 0.0), description="correction of the LiDAR mount's angles (from 'shotcrete scan zero')")
+    approach_drift_m: float = Field(
+        0.025, gt=0.0, le=0.1, description="a move planned off the control loop's lock (the spray "
+        "job's approach, the scan job's moves) starts only if no link has moved farther than this "
+        "from where the plan began meanwhile (its first leg then runs next to the checked one)")
     scan_poses: list[list[float]] = Field(
         [[0.0, 0.25, 2.8, -0.25, 0.0, 1.8, 0.0, 0.0]], max_length=4,
         description="further boom poses (joints, rad / m) the scan job moves to and scans from, "

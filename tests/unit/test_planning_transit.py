@@ -10,7 +10,14 @@ from daemon.control.trajectory import rest_to_rest_s
 from daemon.kinematics.chain import Chain
 from daemon.planning.settings import SprayConfig
 from daemon.planning.trajectory import Obstacles
-from daemon.planning.transit import Detours, SweepingMove, leg_clearance, plan_transits, route_transits
+from daemon.planning.transit import (
+    Detours,
+    SweepingMove,
+    leg_clearance,
+    plan_transits,
+    route_transits,
+    sweeping_pieces,
+)
 from tests.unit.test_planning_scene import cube
 
 
@@ -143,3 +150,52 @@ def test_without_a_way_round_the_next_point_is_tried_and_otherwise_all_is_given_
     transits, reach, why = route_transits(blind, q, np.ones(4, dtype=bool), [None] * 4, step, 0.9)
     assert reach.all() and why == [None] * 4
     assert [(t.start, t.end) for t in transits] == [(0, 1)] and transits[0].sweep is not None
+
+
+def test_a_hole_the_spline_crosses_through_an_obstacle_is_found(chain: Chain, short: SprayConfig) -> None:
+    """A short slew (8 % of its range: no transit) across a hole, with a block where the head is
+    half-way: the executed spline's pieces at the hole are found sweeping; without the block,
+    none is."""
+    from daemon.planning.timing import pass_trajectory, time_path
+
+    s = chain.index("slew")
+    a = chain.mid.copy()
+    b = a.copy()
+    b[s] += 0.08 * chain.range[s]
+    q = np.stack([a, a, 0.5 * (a + b), b, b])
+    q[2] = np.nan  # the hole
+    ok = ~np.isnan(q[:, 0])
+    pos = np.column_stack([0.1 * np.arange(5), np.zeros((5, 2))])
+    cfg = short.trajectory
+    tm = time_path(pos, q, np.full(5, 0.3), chain.max_speed, chain.max_accel, short.timing)
+    traj, where = pass_trajectory(pos, tm.times, q, [])
+    head = chain.frames(np.asarray(traj.spline(0.5 * (tm.times[1] + tm.times[3]))))[5, :3, 3]
+    block = cube(head, 0.15, 7)
+    obst = Obstacles(block, np.tile([0.0, 0.0, -1.0], (len(block), 1)), cfg)
+    assert obst.check(chain, q[ok])[0].all()  # the points themselves are clear
+    found = sweeping_pieces(obst, chain, traj, where, ok, [], 2.0 * cfg.link_clearance_m)
+    assert {(m.start, m.end) for m in found} & {(1, 2), (2, 3)}
+    assert all(m.closest_m < cfg.link_clearance_m for m in found)
+    far = Obstacles(block + 30.0, np.tile([0.0, 0.0, -1.0], (len(block), 1)), cfg)
+    assert sweeping_pieces(far, chain, traj, where, ok, [], 2.0 * cfg.link_clearance_m) == []
+
+
+def test_the_approach_never_costs_points(chain: Chain, short: SprayConfig) -> None:
+    """No search: the approach from A to the first point B sweeps, and B stays reachable (the
+    spray job plans its own approach from wherever the boom then is); it is reported."""
+    a, b, obst = _slew_through_block(chain, short)
+    q = np.stack([b, b + 0.01 * chain.range, b + 0.02 * chain.range])
+    transits, reach, why = route_transits(Detours(chain, obst, rounds=0), q, np.ones(3, dtype=bool), [None] * 3,
+                                          short.trajectory.max_joint_step, 0.9, start=a)
+    assert reach.all() and why == [None] * 3
+    assert [(t.start, t.end) for t in transits] == [(-1, 0)] and transits[0].sweep is not None
+
+
+def test_every_posture_of_a_leg_is_looked_at(chain: Chain, short: SprayConfig) -> None:
+    """One rock point with its normal up, 0.49 m above the nozzle tip at the middle posture of a
+    slew: only the postures near the middle lie behind it; the leg is found sweeping (a bubble
+    certification from the clear postures either side had passed it)."""
+    a, b, _ = _slew_through_block(chain, short)
+    above = chain.nozzle(0.5 * (a + b))[0] + np.array([0.0, 0.0, 0.49])
+    obst = Obstacles(above[None], np.array([[0.0, 0.0, 1.0]]), short.trajectory)
+    assert leg_clearance(obst, chain, a[None], b[None])[0][0] < short.trajectory.link_clearance_m

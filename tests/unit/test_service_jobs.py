@@ -15,7 +15,7 @@ from daemon.control.trajectory import JointTrajectory, rest_to_rest_s
 from daemon.kinematics.chain import F64, Chain
 from daemon.planning.trajectory import Obstacles
 from daemon.planning.transit import Detours, Transit, leg_clearance
-from daemon.service.jobs import JobError, SprayProgram, SprayRun
+from daemon.service.jobs import JobError, SprayProgram, SprayRun, drift_m
 from tests.unit.test_planning_scene import cube
 from tests.unit.test_service_loop import Rig
 
@@ -220,3 +220,17 @@ def test_an_approach_with_no_clear_way_is_refused_with_what_it_would_sweep(
     with pytest.raises(JobError, match=r"the move from the boom's posture now to the plan's first point "
                                        r"would sweep .* no clear way round was found; move the boom clear"):
         prog.approach(chain, a)
+
+
+def test_drift_is_how_far_a_link_moved_not_a_share_of_a_range(chain: Chain, cfg: Config) -> None:
+    """1 % of the slew's range moves the boom's far end by about a quarter of a metre: far more
+    than the 25 mm a checked move may start away from its plan; a tenth of a millimetre of
+    telescope is well within it."""
+    q = chain.mid.copy()
+    slewed = q.copy()
+    slewed[chain.index("slew")] += 0.01 * chain.range[chain.index("slew")]
+    assert drift_m(chain, slewed, q) > 0.2 > cfg.daemon.jobs.approach_drift_m
+    crept = q.copy()
+    crept[chain.index("tele1")] += 1e-4
+    assert drift_m(chain, crept, q) == pytest.approx(1e-4, abs=1e-9)
+    assert drift_m(chain, q, q) == 0.0
