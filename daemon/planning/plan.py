@@ -389,8 +389,7 @@ def _routed(geo: Geometry, sched: Schedule, cfg: SprayConfig, chain: Chain, obst
         run = np.flatnonzero(ok)
         # a piece at a hole belongs to the move between the reachable points either side of it
         new = {(int(run[np.searchsorted(run, m.start, side="right") - 1]), int(run[np.searchsorted(run, m.end)]))
-               for m in sweeping_pieces(obstacles, chain, traj, where, ok, transits,
-                                        2.0 * tc.link_clearance_m)} - also
+               for m in sweeping_pieces(obstacles, chain, traj, where, ok, transits)} - also
         if not new:
             break
         also |= new

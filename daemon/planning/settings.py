@@ -155,6 +155,24 @@ class TrajectoryConfig(StrictModel):
                                     "the rock (or behind it) than this")
     link_sample_m: float = Field(0.25, gt=0.01, le=2.0, description="links are checked at points "
                                  "this far apart between D-H frame origins")
+    sweep_step_share: float = Field(0.5, gt=0.0, le=1.0, description="a move is looked at at "
+                                    "postures so close that no link point moves more than this "
+                                    "share of link_clearance_m between two")
+    spline_check_travel_m: float = Field(0.2, ge=0.0, le=5.0, description="pieces of the "
+                                         "executed spline between two points are looked at where "
+                                         "a link point travels farther than this (always at holes)")
+    detour_rounds: int = Field(60, ge=0, le=1000, description="rounds of the joint-space search "
+                               "for a transit's detour (each grows both trees)")
+    detour_batch: int = Field(16, ge=2, le=256, description="steps per tree and round, their legs "
+                              "checked in one batch; half aim near the other tree")
+    detour_step: float = Field(0.1, gt=0.0, le=1.0, description="longest step of the search, "
+                               "joints scaled by their ranges")
+    detour_join: float = Field(0.4, gt=0.0, le=2.0, description="a new posture this near the "
+                               "other tree (scaled) tries the straight leg to it")
+    detour_seed: int = Field(0, ge=0, description="the search's random postures (same plan, same "
+                             "detours)")
+    detour_drops: int = Field(3, ge=0, le=50, description="without a detour, this many points "
+                              "after the transit's start may become holes to find a clear move")
 
 
 class MeasureConfig(StrictModel):

@@ -26,12 +26,6 @@ from daemon.kinematics.chain import Chain
 from daemon.planning.surface import F64
 from daemon.planning.trajectory import Obstacles, link_gap
 
-# postures along a move are looked at so that no link point moves more than this share of the
-# link clearance between two: the behind-the-rock test changes within centimetres where a link
-# passes the edge of a point's cone (measured: a 3.5 cm sliver 0.29 m inside the duct that a
-# whole link clearance between postures stepped over)
-_CHORD_SHARE = 0.5
-
 
 @dataclass(frozen=True)
 class SweepingMove:
@@ -109,10 +103,13 @@ def _worst(obstacles: Obstacles, chain: Chain, which: NDArray[np.int64], q: F64,
 def leg_clearance(obstacles: Obstacles, chain: Chain, qa: F64, qb: F64
                   ) -> tuple[F64, F64, F64, NDArray[np.int64]]:
     """For straight joint-space legs qa[k] → qb[k] (K, n), looked at at postures at least one
-    every π/8 of any revolute joint's turn and so many that no link point moves more than half
-    the link clearance between two (``_CHORD_SHARE``): the smallest clearance margin on each (K,; clear where it is at
-    least ``link_clearance_m``: the links keep that, the nozzle ``nozzle_clearance_m``) and, at
-    the posture where it is smallest, the nozzle's distance, the links' gap and which link.
+    every π/8 of any revolute joint's turn and so many that no link point moves more than
+    ``sweep_step_share`` of the link clearance between two (the behind-the-rock test changes
+    within centimetres where a link passes the edge of a point's cone: a 3.5 cm sliver 0.29 m
+    inside the duct was stepped over at a whole link clearance): the smallest clearance margin
+    on each (K,; clear where it is at least ``link_clearance_m``: the links keep that, the
+    nozzle ``nozzle_clearance_m``) and, at the posture where it is smallest, the nozzle's
+    distance, the links' gap and which link.
 
     Every posture is looked up: a link point's signed gap jumps where it comes within the search
     bound of a point it lies behind, so a posture's clearance says nothing about its neighbours'
@@ -123,20 +120,20 @@ def leg_clearance(obstacles: Obstacles, chain: Chain, qa: F64, qb: F64
     def at(w: NDArray[np.int64], f: F64) -> F64:
         return qa[w] + f[:, None] * (qb - qa)[w]
 
-    which, f = _sweep_postures(chain, at, m0, _CHORD_SHARE * obstacles.cfg.link_clearance_m)
+    c = obstacles.cfg
+    which, f = _sweep_postures(chain, at, m0, c.sweep_step_share * c.link_clearance_m)
     return _worst(obstacles, chain, which, at(which, f), len(qa))
 
 
 def sweeping_pieces(obstacles: Obstacles, chain: Chain, traj: JointTrajectory, where: NDArray[np.int64],
-                    reachable: NDArray[np.bool_], transits: Sequence[Transit], min_travel_m: float
-                    ) -> list[SweepingMove]:
+                    reachable: NDArray[np.bool_], transits: Sequence[Transit]) -> list[SweepingMove]:
     """The pieces of a pass's executed trajectory (``traj``, its knots' path indices ``where``;
     :func:`daemon.planning.timing.pass_trajectory`) between consecutive path points, other than
     the transits' legs (looked at already), that would come within the clearance, looked at at
     postures along the spline itself: every piece that starts or ends at a hole (a point of the
     path without ``reachable`` joints, which the spline crosses on bridged joints), and every
-    other piece along which a link point travels more than ``min_travel_m`` (a shorter one stays
-    close to its two checked ends)."""
+    other piece along which a link point travels more than ``spline_check_travel_m`` (a shorter
+    one stays close to its two checked ends)."""
     legs = {(t.start, t.end) for t in transits if len(t.q) == 2}
     a, b = where[:-1], where[1:]
     spline = (a >= 0) & (b >= 0) & np.array([(int(x), int(y)) not in legs for x, y in zip(a, b, strict=True)],
@@ -144,7 +141,7 @@ def sweeping_pieces(obstacles: Obstacles, chain: Chain, traj: JointTrajectory, w
     hole = spline & (~reachable[np.maximum(a, 0)] | ~reachable[np.maximum(b, 0)])
     origins = chain.frames(traj.q)[:, :, :3, 3]
     travel = np.max(np.linalg.norm(np.diff(origins, axis=0), axis=2), axis=1)
-    look = np.flatnonzero(hole | (spline & (travel > min_travel_m)))
+    look = np.flatnonzero(hole | (spline & (travel > obstacles.cfg.spline_check_travel_m)))
     if look.size == 0:
         return []
     t0, dt = traj.times[look], np.diff(traj.times)[look]
@@ -152,7 +149,8 @@ def sweeping_pieces(obstacles: Obstacles, chain: Chain, traj: JointTrajectory, w
     def at(w: NDArray[np.int64], f: F64) -> F64:
         return np.asarray(traj.spline(t0[w] + f * dt[w]))
 
-    which, f = _sweep_postures(chain, at, np.full(len(look), 2), _CHORD_SHARE * obstacles.cfg.link_clearance_m)
+    c = obstacles.cfg
+    which, f = _sweep_postures(chain, at, np.full(len(look), 2), c.sweep_step_share * c.link_clearance_m)
     worst, tip, gap, link = _worst(obstacles, chain, which, at(which, f), len(look))
     names = [lk.name for lk in chain.links]
     out = []
@@ -223,28 +221,29 @@ class Detours:
 
     A search in joint space (bidirectional rapidly-exploring random trees, RRT-Connect, grown
     from both ends): each round every tree grows by up to ``batch`` steps of at most ``step``
-    (joints scaled by their ranges) towards random postures, half of them near the other tree,
+    (joints scaled by their ranges) towards random postures, half of them near the other tree
+    (about a step from one of its postures),
     the steps' legs checked in one batch (:func:`leg_clearance`); a new posture within
     ``connect`` of the other tree tries the straight leg to it. The random postures come from a
     generator seeded with ``seed``: the same plan gives the same detours. The path found is
     thinned: each posture is joined to the farthest later one it has a clear leg to.
 
     (Tried first and dropped, on a one-scan plan's 8 sweeping transits: one group of joints at
-    a time in every order cleared 5, 3.6 s; the nozzle backed off the rock by 0.6–1 m along its
-    axis with the IK's clearance goal cleared 6; this search clears all 8 in 0.4 s with steps of
-    0.1 and joins within 0.4, 0.8 s with 0.06 and 0.25.)
+    a time in every order cleared 5; the nozzle backed off the rock along its axis with the IK's
+    clearance goal cleared 6; this search clears all 8.)
     """
 
-    def __init__(self, chain: Chain, obstacles: Obstacles, rounds: int = 60, batch: int = 16,
-                 step: float = 0.1, connect: float = 0.4, seed: int = 0):
+    def __init__(self, chain: Chain, obstacles: Obstacles):
+        """The search's settings are the obstacles' (``[trajectory] detour_*``)."""
+        c = obstacles.cfg
         self.chain = chain
         self.obstacles = obstacles
-        self.limit = obstacles.cfg.link_clearance_m
-        self.rounds = rounds
-        self.batch = batch
-        self.step = step
-        self.connect = connect
-        self.seed = seed
+        self.limit = c.link_clearance_m
+        self.rounds = c.detour_rounds
+        self.batch = c.detour_batch
+        self.step = c.detour_step
+        self.connect = c.detour_join
+        self.seed = c.detour_seed
         self._found: dict[bytes, F64 | None] = {}
 
     def find(self, qa: F64, qb: F64) -> F64 | None:
@@ -271,7 +270,7 @@ class Detours:
                 grow, other = trees[side], trees[1 - side]
                 aim = lo + rng.random((self.batch, ch.n)) * span
                 near_other = other[rng.integers(len(other), size=half)]
-                aim[:half] = ch.clip(near_other + rng.normal(0.0, 0.1, near_other.shape) * span)
+                aim[:half] = ch.clip(near_other + rng.normal(0.0, self.step, near_other.shape) * span)
                 dist = np.linalg.norm((grow[None] - aim[:, None]) / span, axis=2)
                 src = np.argmin(dist, axis=1)
                 length = dist[np.arange(self.batch), src]
@@ -318,17 +317,18 @@ class Detours:
 
 def route_transits(detours: Detours, q: F64, reachable: NDArray[np.bool_], reason: list[str | None],
                    max_step: float, limit_fraction: float, start: F64 | None = None,
-                   also: Collection[tuple[int, int]] = (), max_drops: int = 3
+                   also: Collection[tuple[int, int]] = ()
                    ) -> tuple[list[Transit], NDArray[np.bool_], list[str | None]]:
     """The pass's transits (:func:`plan_transits`) with a detour (:class:`Detours`) wherever the
     straight leg would sweep; and the reachability and reasons after it.
 
     Where no detour is found, the transit's end point becomes a hole (with the reason) and the
-    move to the next reachable point is tried, up to ``max_drops`` points; if none of those
+    move to the next reachable point is tried, up to ``detour_drops`` points; if none of those
     helps, the points are given back and the transit stays as it was, reported as sweeping. The
     approach (start −1) never costs points: the spray job plans its own from wherever the boom
     is when it starts."""
     chain = detours.chain
+    max_drops = detours.obstacles.cfg.detour_drops
     ok = np.array(reachable, dtype=bool, copy=True)
     why = list(reason)
     found: dict[tuple[int, int], F64 | None] = {}

@@ -106,6 +106,11 @@ def _slew_through_block(chain: Chain, cfg: SprayConfig) -> tuple[np.ndarray, np.
     return a, b, Obstacles(block, np.tile([0.0, 0.0, -1.0], (len(block), 1)), cfg.trajectory)
 
 
+def _blind(obst: Obstacles) -> Obstacles:
+    """The same obstacles with a search of no rounds (it never finds a detour)."""
+    return Obstacles(obst.rock.points, obst.rock.normals, obst.cfg.model_copy(update={"detour_rounds": 0}))
+
+
 def test_a_detour_goes_round_what_the_straight_move_sweeps(chain: Chain, short: SprayConfig) -> None:
     """The search finds via postures from A to B whose every straight leg keeps the link
     clearance (looked at as the check looks at any leg), and the same ones again (seeded)."""
@@ -140,7 +145,7 @@ def test_without_a_way_round_the_next_point_is_tried_and_otherwise_all_is_given_
     the next point C is a short move from A; when every later point is as far, none is dropped
     and the move stays reported as sweeping."""
     a, b, obst = _slew_through_block(chain, short)
-    blind = Detours(chain, obst, rounds=0)
+    blind = Detours(chain, _blind(obst))
     step = short.trajectory.max_joint_step
     q = np.stack([a, b, a + 0.01 * chain.range])
     transits, reach, why = route_transits(blind, q, np.ones(3, dtype=bool), [None] * 3, step, 0.9)
@@ -173,11 +178,11 @@ def test_a_hole_the_spline_crosses_through_an_obstacle_is_found(chain: Chain, sh
     block = cube(head, 0.15, 7)
     obst = Obstacles(block, np.tile([0.0, 0.0, -1.0], (len(block), 1)), cfg)
     assert obst.check(chain, q[ok])[0].all()  # the points themselves are clear
-    found = sweeping_pieces(obst, chain, traj, where, ok, [], 2.0 * cfg.link_clearance_m)
+    found = sweeping_pieces(obst, chain, traj, where, ok, [])
     assert {(m.start, m.end) for m in found} & {(1, 2), (2, 3)}
     assert all(m.closest_m < cfg.link_clearance_m for m in found)
     far = Obstacles(block + 30.0, np.tile([0.0, 0.0, -1.0], (len(block), 1)), cfg)
-    assert sweeping_pieces(far, chain, traj, where, ok, [], 2.0 * cfg.link_clearance_m) == []
+    assert sweeping_pieces(far, chain, traj, where, ok, []) == []
 
 
 def test_the_approach_never_costs_points(chain: Chain, short: SprayConfig) -> None:
@@ -185,7 +190,7 @@ def test_the_approach_never_costs_points(chain: Chain, short: SprayConfig) -> No
     spray job plans its own approach from wherever the boom then is); it is reported."""
     a, b, obst = _slew_through_block(chain, short)
     q = np.stack([b, b + 0.01 * chain.range, b + 0.02 * chain.range])
-    transits, reach, why = route_transits(Detours(chain, obst, rounds=0), q, np.ones(3, dtype=bool), [None] * 3,
+    transits, reach, why = route_transits(Detours(chain, _blind(obst)), q, np.ones(3, dtype=bool), [None] * 3,
                                           short.trajectory.max_joint_step, 0.9, start=a)
     assert reach.all() and why == [None] * 3
     assert [(t.start, t.end) for t in transits] == [(-1, 0)] and transits[0].sweep is not None
