@@ -126,7 +126,7 @@ function render(s) {
     $("job-title").textContent = `${job.kind} ${job.id}: ${job.phase}`;
     $("job-bar").style.width = `${pct}%`;
     $("job-detail").textContent = job.kind === "spray"
-      ? `${pct} % · segment ${job.segment}/${job.segments} (${job.executor}) · ${job.remaining_s} s left`
+      ? `${pct} % · segment ${job.segment}/${job.segments} (${job.executor}) · spray ${job.spraying ? "on" : "off"} · ${job.remaining_s} s left`
       : `${pct} %`;
     $("jobline").textContent = `${job.kind}: ${job.phase} · ${pct} %`;
   } else {

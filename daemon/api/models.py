@@ -92,6 +92,8 @@ class JobStatus(BaseModel):
     fraction: float
     plan_id: str | None = None
     executor: str | None = None
+    spraying: bool | None = Field(None, description="spray jobs: whether the spray is on now (inside a "
+                                  "pass's spray window, the path running)")
     elapsed_s: float | None = None
     remaining_s: float | None = None
     segment: int | None = None

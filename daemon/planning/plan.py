@@ -138,6 +138,8 @@ class Plan:
     transits: list[Transit] = field(default_factory=list)
     # what the boom was kept clear of (None: the clearance check was off)
     obstacles: Obstacles | None = None
+    # pass 1: the spray is on along the segment from each point to the next (N,; the last False)
+    sprays: NDArray[np.bool_] | None = None
 
     @property
     def passes(self) -> int:
@@ -163,6 +165,14 @@ class Plan:
         reason = self.reason if fwd else self.reason[::-1]
         return (self.path.positions[pick], self.path.directions[pick], self.path.surface[pick],
                 q[pick], self.reachable[pick], reason, t + k * duration)
+
+    def pass_sprays(self, k: int) -> NDArray[np.bool_]:
+        """Pass k: whether the spray is on from each point to the next (the last False); every
+        other pass runs the segments backwards."""
+        on = np.zeros(len(self.path), dtype=bool) if self.sprays is None else self.sprays
+        if k % 2 == 0:
+            return on.copy()
+        return np.append(on[:-1][::-1], False)
 
     def pass_transits(self, k: int) -> list[Transit]:
         """Pass k's transits (not the approach) in its own point order: every other pass runs the
@@ -317,10 +327,11 @@ def _asked(geo: Geometry, sched: Schedule, cfg: SprayConfig) -> F64:
 
 def lay_layer(geo: Geometry, sched: Schedule, q: F64, reachable: NDArray[np.bool_], chain: Chain,
               cfg: SprayConfig, on_step: Hook | None = None, transits: Sequence[Transit] = ()
-              ) -> tuple[Timing, F64, LayerStats]:
+              ) -> tuple[Timing, F64, LayerStats, NDArray[np.bool_]]:
     """Time the pass (joint rows q, NaN where not reachable; ``transits`` stop the nozzle and
     take their legs' time, spray off) and predict the layer of all passes on the target:
-    (timing, thickness (S, A) mm NaN outside the target, statistics)."""
+    (timing, thickness (S, A) mm NaN outside the target, statistics, and where the spray is on:
+    the segment from each point to the next, (N,))."""
     step = on_step or (lambda _name: None)
     path, dep, grid, mask = geo.path, cfg.deposition, geo.grid, geo.mask
     asked = _asked(geo, sched, cfg)
@@ -348,7 +359,7 @@ def lay_layer(geo: Geometry, sched: Schedule, q: F64, reachable: NDArray[np.bool
     stats = layer_stats(coarse[on_map], geo.required_mm[on_map], area * stride ** 2,
                         cfg.target.tolerance_mm, dep.covered_fraction, geo.region.length)
     step("deposition")
-    return timing, predicted, stats
+    return timing, predicted, stats, sprays
 
 
 def warm_planner(solver: IKSolver, dep: DepositionConfig) -> None:
@@ -431,6 +442,8 @@ def plan_spray(surface: TargetSurface, solver: IKSolver, cfg: SprayConfig,
                                            list(reason), seed)
         reason = np.array(why, dtype=object)
     step("clearance")
-    timing, predicted, stats = lay_layer(geo, sched, joints.q, reachable, solver.chain, cfg, step, transits)
+    timing, predicted, stats, sprays = lay_layer(geo, sched, joints.q, reachable, solver.chain, cfg, step,
+                                                 transits)
     return Plan(geo.region, sched, geo.path, joints, reachable, list(reason), timing, geo.grid,
-                geo.mask, geo.required_mm, predicted, stats, cfg.path.standoff_m, transits, obstacles)
+                geo.mask, geo.required_mm, predicted, stats, cfg.path.standoff_m, transits, obstacles,
+                sprays)

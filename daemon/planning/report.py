@@ -7,6 +7,9 @@ summary of it.
 times in s from the start of the plan, positions in m in the base frame, ``direction`` the unit
 spray axis pointing at the surface, joints in D-H order (rad / m), null where not reachable.
 
+Each point also says whether the spray is on from it to the next (``"spray"``: off across holes
+and transits, and where the joints make the nozzle much slower than asked).
+
 Beside them, ``"transits"``: pass 1's long moves, run with the spray off as straight joint-space
 legs from rest to rest (``{"from": point | −1 for the approach from the boom's posture at
 planning time, "to": point, "joints": [[8] per posture], "duration_s", "closest_m", "sweeps":
@@ -31,10 +34,10 @@ def _points(plan: Plan, k: int) -> list[dict[str, Any]]:
     pos, dirs, surf, q, ok, reason, t = plan.pass_points(k)
     rows = zip(np.round(t, 3).tolist(), np.round(pos, 4).tolist(), np.round(dirs, 6).tolist(),
                np.round(surf, 4).tolist(), np.round(q, 6).tolist(), ok.tolist(), reason,
-               strict=True)
+               plan.pass_sprays(k).tolist(), strict=True)
     return [{"t": ti, "position": p, "direction": d, "surface_point": s,
-             "joints": qi if o else None, "reachable": o, "reason": r}
-            for ti, p, d, s, qi, o, r in rows]
+             "joints": qi if o else None, "reachable": o, "reason": r, "spray": on}
+            for ti, p, d, s, qi, o, r, on in rows]
 
 
 def plan_json(plan: Plan, axis: dict[str, Any], map_file: str, timings: dict[str, float]

@@ -119,6 +119,8 @@ class SprayProgram:
     points: list[int]
     planned_points: int
     obstacles: Obstacles | None = None
+    # per pass: the intervals (W, 2) of its trajectory's time with the spray on
+    spray: list[F64] = field(default_factory=list)
 
     def approach(self, chain: Chain, q_now: F64) -> F64:
         """The postures (K ≥ 2, n) of the approach from ``q_now`` to the first point
@@ -136,7 +138,7 @@ class SprayProgram:
 
     @classmethod
     def from_plan(cls, plan: Plan, chain: Chain) -> SprayProgram:
-        passes, slowdown, points = [], [], []
+        passes, slowdown, points, windows = [], [], [], []
         for k in range(plan.passes):
             pos, _, _, q, ok, _, t = plan.pass_points(k)
             if ok.sum() < 2:
@@ -145,7 +147,11 @@ class SprayProgram:
             passes.append(traj)
             slowdown.append(factor)
             points.append(int(ok.sum()))
-        return cls(passes, slowdown, points, len(plan.path) * plan.passes, plan.obstacles)
+            # the spray's on-times in the pass trajectory's own clock (from its first reachable point)
+            on = np.flatnonzero(plan.pass_sprays(k)[:-1])
+            t0 = t[np.flatnonzero(ok)[0]]
+            windows.append(factor * np.column_stack([t[on] - t0, t[on + 1] - t0]))
+        return cls(passes, slowdown, points, len(plan.path) * plan.passes, plan.obstacles, windows)
 
 
 @dataclass
@@ -222,6 +228,14 @@ class Segment:
     trajectory: JointTrajectory
     is_pass: bool
     stats: ErrorStats = field(default_factory=ErrorStats)
+    spray: F64 | None = None  # (W, 2) intervals of the trajectory's time with the spray on
+
+    def spraying(self, tau: float) -> bool:
+        """Whether the spray is on at trajectory time ``tau``."""
+        if self.spray is None or len(self.spray) == 0:
+            return False
+        k = int(np.searchsorted(self.spray[:, 0], tau, side="right")) - 1
+        return k >= 0 and tau < self.spray[k, 1]
 
 
 class SegmentRun:
@@ -304,10 +318,17 @@ class SegmentRun:
     def abort(self) -> None:
         self.executor.abort()
 
+    @property
+    def spraying(self) -> bool:
+        """Whether the spray should be on now: inside a pass's spray window while its executor
+        runs the path (not while it pauses, stops or holds)."""
+        ex = self.executor
+        return ex.phase == "running" and self.segment.spraying(ex.tau)
+
     def progress(self) -> dict[str, Any]:
         total = sum(s.trajectory.duration for s in self.segments)
         done = sum(s.trajectory.duration for s in self.segments[: self.index]) + self.executor.tau
-        return {"phase": self.segment.name, "executor": self.executor.phase,
+        return {"phase": self.segment.name, "executor": self.executor.phase, "spraying": self.spraying,
                 "fraction": round(min(done / total, 1.0), 4) if total > 0 else 1.0,
                 "elapsed_s": round(done, 1), "remaining_s": round(max(total - done, 0.0), 1),
                 "segment": self.index + 1, "segments": len(self.segments)}
@@ -339,7 +360,8 @@ class SprayRun(SegmentRun):
         if jobs.settle_s > 0:
             segs.append(Segment("settle", JointTrajectory.through([0.0, jobs.settle_s], [start, start]), False))
         n = len(program.passes)
-        segs += [Segment(f"pass {k + 1}/{n}", traj, True) for k, traj in enumerate(program.passes)]
+        on: list[F64 | None] = list(program.spray) or [None] * n
+        segs += [Segment(f"pass {k + 1}/{n}", traj, True, spray=on[k]) for k, traj in enumerate(program.passes)]
         super().__init__(job_id, segs, chain, jobs, executor)
 
     def report(self) -> dict[str, Any]:

@@ -265,7 +265,7 @@ def main() -> None:
         geo = plan_geometry(surf, v)
         sched = plan_schedule(geo, v, False)
         q = np.zeros((len(geo.path), chain.n))
-        _, _, st = lay_layer(geo, sched, q, np.ones(len(geo.path), bool), chain, v)
+        _, _, st, _ = lay_layer(geo, sched, q, np.ones(len(geo.path), bool), chain, v)
         base_cv = st.cv if base_cv is None else base_cv
         print(f"  {name:58s} mean {st.mean_mm:6.1f} mm, CV {st.cv * 100:5.2f} % "
               f"({st.cv / base_cv:.2f}× default), within ±{tol:.0f} mm "

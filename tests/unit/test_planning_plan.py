@@ -111,7 +111,8 @@ def test_json_has_exactly_the_documented_fields(plan: Plan, chain: Chain) -> Non
         assert (row["from"], row["to"]) == (t.start, t.end) and len(row["joints"]) == len(t.q) >= 2
     assert len(doc["passes"]) == plan.passes
     pt = doc["passes"][0]["points"][0]
-    assert set(pt) == {"t", "position", "direction", "surface_point", "joints", "reachable", "reason"}
+    assert set(pt) == {"t", "position", "direction", "surface_point", "joints", "reachable", "reason",
+                       "spray"}
     assert len(pt["joints"]) == 8 and pt["reachable"] is True and pt["reason"] is None
     assert set(doc["coverage"]) == {"target_area_m2", "covered_fraction"}
     assert set(doc["thickness"]) == {"target_mm", "predicted_mean_mm", "predicted_cv", "map"}
@@ -119,6 +120,48 @@ def test_json_has_exactly_the_documented_fields(plan: Plan, chain: Chain) -> Non
     summary = plan_summary(plan, chain)
     assert summary["passes"] == plan.passes and 0 < summary["largest_joint_step"]["of_range"] < 1
     assert summary["sweeping_moves"] == len(plan.sweeping) <= summary["long_moves"] == plan.long_moves
+
+
+def test_every_other_pass_runs_its_transits_and_spray_backwards(plan: Plan) -> None:
+    """Pass 2 is pass 1 backwards: each transit from the mirrored end to the mirrored start,
+    its postures reversed; the spray on the same segments, counted from the other end."""
+    from daemon.planning.transit import Transit
+
+    last = len(plan.path) - 1
+    q = plan.joints.q
+    via = 0.5 * (q[10] + q[14]) + 0.01
+    inner = [Transit(10, 14, np.stack([q[10], via, q[14]]), np.array([1.0, 2.0]), 0.5),
+             Transit(40, 41, q[40:42], np.array([3.0]), 0.4)]
+    plan = replace(plan, transits=[Transit(-1, 0, q[:1].repeat(2, axis=0), np.array([1.0]), 1.0), *inner])
+    back = plan.pass_transits(1)
+    assert len(back) == 2
+    assert [(t.start, t.end) for t in back] == [(last - t.end, last - t.start) for t in reversed(inner)]
+    for f, b in zip(reversed(inner), back, strict=True):
+        assert np.array_equal(b.q, f.q[::-1]) and np.array_equal(b.seconds, f.seconds[::-1])
+    on, on_back = plan.pass_sprays(0), plan.pass_sprays(1)
+    assert on.any() and not on[-1] and not on_back[-1]
+    assert np.array_equal(on_back[:-1], on[:-1][::-1])
+
+
+def test_no_spray_is_laid_along_a_transit(plan: Plan, surface: TargetSurface, short: SprayConfig,
+                                          chain: Chain) -> None:
+    """A transit over two points in the middle of the pass: the spray is off over its span (on
+    without it), and the nozzle stops at both its ends."""
+    from daemon.control.trajectory import rest_to_rest_s
+    from daemon.planning.plan import lay_layer, plan_geometry, plan_schedule
+    from daemon.planning.transit import Transit
+
+    geo = plan_geometry(surface, short)
+    sched = plan_schedule(geo, short, False)
+    q, ok = plan.joints.q, plan.reachable
+    run = np.flatnonzero(ok)
+    a, b = int(run[len(run) // 2]), int(run[len(run) // 2 + 2])
+    legs = np.stack([q[a], q[b]])
+    tr = Transit(a, b, legs, rest_to_rest_s(legs, chain.max_speed, chain.max_accel), 1.0)
+    _, _, _, free = lay_layer(geo, sched, q, ok, chain, short)
+    timing, _, _, held = lay_layer(geo, sched, q, ok, chain, short, transits=[tr])
+    assert free[a:b].all() and not held[a:b].any()
+    assert timing.speed[a] == 0.0 and timing.speed[b] == 0.0
 
 
 def _with_extra(surface: TargetSurface, extra: np.ndarray) -> TargetSurface:

@@ -137,6 +137,9 @@ class FakePlan:
     def pass_transits(self, k: int) -> list[Transit]:
         return self.transits
 
+    def pass_sprays(self, k: int) -> np.ndarray:
+        return np.append(self.ok[:-1] & self.ok[1:], False)
+
 
 def test_a_pass_runs_through_its_reachable_points_and_straight_across_its_holes(chain: Chain) -> None:
     q = np.tile(chain.mid, (6, 1))
@@ -147,6 +150,8 @@ def test_a_pass_runs_through_its_reachable_points_and_straight_across_its_holes(
     traj = prog.passes[1]
     assert np.allclose(traj.times, np.arange(6.0))  # the plan's times
     assert np.allclose(traj.q[2:4], q[2:4])  # the holes' joints on the line between their neighbours
+    # the spray on from point 0 to 1 and from 4 to 5 (pass 2: from 0 to 1 of its own, slowed alike)
+    assert np.allclose(prog.spray[0], [[0.0, 1.0], [4.0, 5.0]])
     assert np.isfinite(traj.q).all() and prog.start == pytest.approx(q[0])
     assert all(p.limit_factor(chain) <= 1.0 + 1e-9 for p in prog.passes)
 
@@ -234,3 +239,25 @@ def test_drift_is_how_far_a_link_moved_not_a_share_of_a_range(chain: Chain, cfg:
     crept[chain.index("tele1")] += 1e-4
     assert drift_m(chain, crept, q) == pytest.approx(1e-4, abs=1e-9)
     assert drift_m(chain, q, q) == 0.0
+
+
+def test_the_spray_is_on_only_inside_a_pass_window_while_the_path_runs(rig: Rig, cfg: Config,
+                                                                      chain: Chain) -> None:
+    """Pass 1 sprays from 0.5 s to 1.5 s of its 2 s, pass 2 not at all: the run says so, tick by
+    tick, and never during the approach, the settle or a pause."""
+    assert rig.loop.last is not None and rig.loop.last.measured is not None
+    q = rig.loop.last.measured.q
+    prog = _program(chain, q)
+    prog = SprayProgram(prog.passes, prog.slowdown, prog.points, prog.planned_points, None,
+                        [np.array([[0.5, 1.5]]), np.zeros((0, 2))])
+    run = SprayRun("j", "p", prog, chain, q, cfg.daemon.jobs, cfg.control.executor)
+    rig.loop.start_motion(run)
+    on: dict[str, list[tuple[float, bool]]] = {}
+    for _ in range(3000):
+        rig.run(1)
+        on.setdefault(run.segment.name, []).append((run.executor.tau, run.spraying))
+        if run.finished:
+            break
+    assert not any(s for _, s in on["approach"] + on["settle"] + on["pass 2/2"])
+    first = [(t, s) for t, s in on["pass 1/2"] if run.outcome and t < 2.0]
+    assert any(s for _, s in first) and all(s == (0.5 <= t < 1.5) for t, s in first)
