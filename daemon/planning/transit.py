@@ -100,7 +100,7 @@ def _worst(obstacles: Obstacles, chain: Chain, which: NDArray[np.int64], q: F64,
     return worst[pick], tip[pick], gap[pick], link[pick]
 
 
-def leg_clearance(obstacles: Obstacles, chain: Chain, qa: F64, qb: F64
+def leg_clearance(obstacles: Obstacles, chain: Chain, qa: F64, qb: F64, step_share: float | None = None
                   ) -> tuple[F64, F64, F64, NDArray[np.int64]]:
     """For straight joint-space legs qa[k] → qb[k] (K, n), looked at at postures at least one
     every π/8 of any revolute joint's turn and so many that no link point moves more than
@@ -113,7 +113,8 @@ def leg_clearance(obstacles: Obstacles, chain: Chain, qa: F64, qb: F64
 
     Every posture is looked up: a link point's signed gap jumps where it comes within the search
     bound of a point it lies behind, so a posture's clearance says nothing about its neighbours'
-    (a bubble certification tried here passed postures 0.49 m behind the rock)."""
+    (a bubble certification tried here passed postures 0.49 m behind the rock). ``step_share``:
+    another share than ``sweep_step_share`` (the detour search's coarser first look)."""
     turn = np.max(np.where(chain.revolute, np.abs(qb - qa), 0.0), axis=1)
     m0 = np.maximum(2, np.ceil(turn / (np.pi / 8))).astype(np.int64)
 
@@ -121,7 +122,8 @@ def leg_clearance(obstacles: Obstacles, chain: Chain, qa: F64, qb: F64
         return qa[w] + f[:, None] * (qb - qa)[w]
 
     c = obstacles.cfg
-    which, f = _sweep_postures(chain, at, m0, c.sweep_step_share * c.link_clearance_m)
+    share = c.sweep_step_share if step_share is None else step_share
+    which, f = _sweep_postures(chain, at, m0, share * c.link_clearance_m)
     return _worst(obstacles, chain, which, at(which, f), len(qa))
 
 
@@ -245,18 +247,32 @@ class Detours:
         self.connect = c.detour_join
         self.seed = c.detour_seed
         self._found: dict[bytes, F64 | None] = {}
+        self._share: float | None = None  # the legs' step share while searching
 
     def find(self, qa: F64, qb: F64) -> F64 | None:
         """Postures (K ≥ 3, n) from qa to qb with every straight leg clear, or None (each pair
         searched once)."""
         key = qa.tobytes() + qb.tobytes()
         if key not in self._found:
-            found = self._search(qa, qb)
-            self._found[key] = None if found is None else self._thinned(found)
+            # first with every leg looked at a whole link clearance of travel apart (half the
+            # postures), the path found then looked at as finely as every transit; where that
+            # finds a sliver the coarse look stepped over, the search runs again at full fineness
+            found = None
+            for share in (1.0, None):
+                self._share = share
+                path = self._search(qa, qb)
+                if path is None:
+                    break
+                path = self._thinned(path)
+                self._share = None
+                if self._clear(path[:-1], path[1:]).all():
+                    found = path
+                    break
+            self._found[key] = found
         return self._found[key]
 
     def _clear(self, a: F64, b: F64) -> NDArray[np.bool_]:
-        return leg_clearance(self.obstacles, self.chain, a, b)[0] >= self.limit
+        return leg_clearance(self.obstacles, self.chain, a, b, self._share)[0] >= self.limit
 
     def _search(self, qa: F64, qb: F64) -> F64 | None:
         ch = self.chain
