@@ -56,7 +56,15 @@ from daemon.perception.filters import (
 from daemon.perception.profile import bin_index, fill_angles
 from daemon.perception.settings import PerceptionConfig
 from daemon.perception.slices import Slice, make_slices
-from daemon.perception.voxel import GridError, downsample, patches
+from daemon.perception.voxel import (
+    GridError,
+    cell_keys,
+    downsample,
+    group,
+    means,
+    patches,
+    smallest_eigen,
+)
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
@@ -165,6 +173,25 @@ def supported(directions: F64, scan: I64, spacing: float, spacings: float, range
     # count of all neighbours would not: many times faster on a surface)
     dist, _ = cKDTree(feat).query(feat, k=min_returns + 1, p=np.inf, distance_upper_bound=1.0)
     return np.isfinite(dist[:, -1])
+
+
+def narrow(points: F64, size: float) -> F64:
+    """The spread (1σ, m) of every point's cell along the middle of its three principal
+    directions, the larger of two grids of ``size`` half a cell apart (a sliver of a sheet at the
+    edge of one grid's cell lies well inside the other's): about zero on a line or a dot, a fair
+    share of ``size`` on a sheet or in a lump; inf in a cell of fewer than three points."""
+    out = np.zeros(len(points))
+    for shift in (0.0, 0.5 * size):
+        inverse, counts = group(cell_keys(points + shift, size)[0])
+        d = points - means(points, inverse, counts)[inverse]
+        cov = np.empty((counts.size, 3, 3))
+        for a in range(3):
+            for b in range(a, 3):
+                cov[:, a, b] = cov[:, b, a] = np.bincount(inverse, weights=d[:, a] * d[:, b],
+                                                          minlength=counts.size) / counts
+        middle = np.sqrt(smallest_eigen(cov)[0][:, 1])
+        out = np.maximum(out, np.where(counts >= 3, middle, np.inf)[inverse])
+    return out
 
 
 def process_scan(points: F64, cfg: PerceptionConfig, design: DesignProfile,
@@ -293,8 +320,8 @@ def _process(points: F64, cfg: PerceptionConfig, design: DesignProfile, sensor: 
     face_q = ((s_q >= fs) & (res_q < -dn.inside_m) & ~floor_q if fs is not None
               else np.zeros(len(q), dtype=bool))
 
-    # 6. objects: connected components, kept if the largest or lying on the tunnel profile
     ob = cfg.objects
+    # 6. objects: connected components, kept if the largest or lying on the tunnel profile
     on_q = band_q | face_q
     split = fl.remove_first and ob.method == "components"
     cl = ~floor_q if split else np.ones(len(q), dtype=bool)
@@ -343,6 +370,28 @@ def _process(points: F64, cfg: PerceptionConfig, design: DesignProfile, sensor: 
     cls[kept_q & ~floor_q & ~face_q & (band_q | (not dn.enabled))] = PART_LINING
     cls[kept_q & floor_q] = PART_FLOOR
     cls[kept_q & face_q] = PART_FACE
+    # steel arches in the lining: marks of the design axis (the rock's overbreak is not)
+    arches: list[ArchFit] = []
+    if cfg.arches.enabled and ax.centreline:
+        ac = np.flatnonzero((cls == PART_LINING) & (res_q < -cfg.arches.gap_m))
+        arches = find_arches(q[ac], s_q[ac], th_q[ac], r_q[ac], line, design, cfg.arches)
+    tm.mark("arches")
+
+    # thin objects hanging off the rock inside the band (a cable, a pipe) are not lining: lining in
+    # front of the profile, not on a found arch, whose returns lie on a line (station, arc,
+    # residual), where the rest of the arches' flanges and sides and the mesh are sheets
+    if dn.thin_width_m > 0:
+        front = np.flatnonzero((cls == PART_LINING) & (res_q < -dn.thin_front_m))
+        front = front[~steel_mask(s_q[front], th_q[front], r_q[front], arches, line, design,
+                                  cfg.arches.label_margin_m)]
+        # arc length from the floor's middle: the angles' seam lies under the floor
+        arc = np.mod(th_q[front] + 0.5 * np.pi, 2 * np.pi) * (r_q - res_q)[front]
+        wide = narrow(np.column_stack([s_q[front], arc, res_q[front]]), dn.thin_cell_m)
+        thin = front[wide < dn.thin_width_m]
+        if thin.size:
+            comp_t, size_t = components(slu_q[thin], ob.grid_m)
+            cls[thin[size_t[comp_t] >= dn.thin_min_points]] = NOISE
+    tm.mark("thin")
     obstacles = None
     if sensor is not None:
         # what is not surface (objects, and whatever hangs off the lining outside its band: the
@@ -378,13 +427,6 @@ def _process(points: F64, cfg: PerceptionConfig, design: DesignProfile, sensor: 
     if lining_frac < 0.2:
         raise PerceptionError(f"no tunnel found: only {100 * lining_frac:.0f} % of the points lie "
                               "on a tunnel surface matching the design profile")
-
-    # steel arches in the lining: marks of the design axis (the rock's overbreak is not)
-    arches: list[ArchFit] = []
-    if cfg.arches.enabled and ax.centreline:
-        ac = np.flatnonzero((cls == PART_LINING) & (res_q < -cfg.arches.gap_m))
-        arches = find_arches(q[ac], s_q[ac], th_q[ac], r_q[ac], line, design, cfg.arches)
-    tm.mark("arches")
 
     # the axis again, on the cleaned surface
     kept_frac_p = np.bincount(pt.of_point, weights=(cls <= PART_FLOOR), minlength=len(w_p)) / w_p

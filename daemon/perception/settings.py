@@ -194,6 +194,16 @@ class DenoiseConfig(StrictModel):
                                     "than this from the design is an object in front of it")
     face_band_m: float = Field(0.5, gt=0.0, le=10.0, description="the face starts this far "
                                "before the last station of the lining")
+    thin_front_m: float = Field(0.08, ge=0.0, le=5.0, description="a return in the band this "
+                                "far in front of the profile may be a thin object hanging off "
+                                "the rock (a cable, a pipe) …")
+    thin_cell_m: float = Field(0.15, gt=0.0, le=2.0, description="… it is, where its returns "
+                               "in front in a cell this large (station, arc, residual) …")
+    thin_width_m: float = Field(0.02, ge=0.0, le=1.0, description="… spread less than this "
+                                "across their narrowest direction (1σ; an arch's flange or the "
+                                "mesh is a sheet; 0: off) …")
+    thin_min_points: int = Field(6, ge=1, le=10_000, description="… in a group of at least this "
+                                 "many such returns (not a corner of a flange)")
 
 
 class SlicesConfig(StrictModel):

@@ -115,6 +115,8 @@ def leg_clearance(obstacles: Obstacles, chain: Chain, qa: F64, qb: F64, step_sha
     bound of a point it lies behind, so a posture's clearance says nothing about its neighbours'
     (a bubble certification tried here passed postures 0.49 m behind the rock). ``step_share``:
     another share than ``sweep_step_share`` (the detour search's coarser first look)."""
+    if len(qa) == 0:
+        return np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0, dtype=np.int64)
     turn = np.max(np.where(chain.revolute, np.abs(qb - qa), 0.0), axis=1)
     m0 = np.maximum(2, np.ceil(turn / (np.pi / 8))).astype(np.int64)
 
@@ -253,6 +255,8 @@ class Detours:
         """Postures (K ≥ 3, n) from qa to qb with every straight leg clear, or None (each pair
         searched once)."""
         key = qa.tobytes() + qb.tobytes()
+        if key not in self._found and not self._posture_clear(np.stack([qa, qb])).all():
+            self._found[key] = None  # an end itself is within the clearance: no leg from it is clear
         if key not in self._found:
             # first with every leg looked at a whole link clearance of travel apart (half the
             # postures), the path found then looked at as finely as every transit; where that
@@ -270,6 +274,11 @@ class Detours:
                     break
             self._found[key] = found
         return self._found[key]
+
+    def _posture_clear(self, q: F64) -> NDArray[np.bool_]:
+        c = self.obstacles.cfg
+        tip, gap, _ = self.obstacles.margins(self.chain, q)
+        return (tip >= c.nozzle_clearance_m) & (gap >= c.link_clearance_m)
 
     def _clear(self, a: F64, b: F64) -> NDArray[np.bool_]:
         return leg_clearance(self.obstacles, self.chain, a, b, self._share)[0] >= self.limit
@@ -292,7 +301,9 @@ class Detours:
                 length = dist[np.arange(self.batch), src]
                 new = grow[src] + (aim - grow[src]) * (np.minimum(length, self.step)
                                                        / np.maximum(length, 1e-12))[:, None]
-                ok = self._clear(grow[src], new)
+                # the steps' end postures first (one look-up each), their legs only where those are clear
+                ok = self._posture_clear(new)
+                ok[ok] = self._clear(grow[src[ok]], new[ok])
                 if not ok.any():
                     continue
                 new, src = new[ok], src[ok]

@@ -204,3 +204,14 @@ def test_every_posture_of_a_leg_is_looked_at(chain: Chain, short: SprayConfig) -
     above = chain.nozzle(0.5 * (a + b))[0] + np.array([0.0, 0.0, 0.49])
     obst = Obstacles(above[None], np.array([[0.0, 0.0, 1.0]]), short.trajectory)
     assert leg_clearance(obst, chain, a[None], b[None])[0][0] < short.trajectory.link_clearance_m
+
+
+def test_no_detour_starts_from_a_posture_inside_the_clearance(chain: Chain, short: SprayConfig) -> None:
+    """From the posture half-way, whose head is in the block, no leg can be clear: the search
+    says so without growing a tree (its rounds would all fail)."""
+    a, b, obst = _slew_through_block(chain, short)
+    det = Detours(chain, obst)
+    calls: list[int] = []
+    original = det._search
+    det._search = lambda qa, qb: calls.append(1) or original(qa, qb)  # type: ignore[method-assign]
+    assert det.find(0.5 * (a + b), b) is None and calls == []
