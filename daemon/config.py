@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from pydantic import ValidationError
 
 from daemon.control.settings import ControlConfig
@@ -150,6 +151,28 @@ def load_config(directory: str | Path | None = None) -> Config:
     known = {f for f, _, _ in SECTIONS.values()}
     for extra in sorted(p.name for p in d.glob("*.toml") if p.name not in known):
         problems.append(f"{_label(d, extra)}: not a known config file (known: {', '.join(sorted(known))})")
+    if not problems:
+        problems = _cross_checks(d, sections)
     if problems:
         raise ConfigError(problems)
     return Config(directory=d.resolve(), **sections)  # type: ignore[arg-type]
+
+
+def _cross_checks(d: Path, sections: dict[str, StrictModel]) -> list[str]:
+    """Values one file holds that must fit another's: the scan job's poses, the boom's joints."""
+    from daemon.kinematics.chain import Chain
+
+    chain = Chain.from_config(sections["machine"])  # type: ignore[arg-type]
+    label = _label(d, "daemon.toml")
+    problems = []
+    for k, pose in enumerate(sections["daemon"].jobs.scan_poses):  # type: ignore[attr-defined]
+        where = f"{label}: [jobs] scan_poses[{k}]"
+        if len(pose) != chain.n:
+            problems.append(f"{where}: needs {chain.n} joint values ({', '.join(chain.names)}), got {len(pose)}")
+            continue
+        q = np.asarray(pose, dtype=float)
+        for j in np.flatnonzero(~np.isfinite(q) | (q < chain.lower) | (q > chain.upper)):
+            unit, scale = ("m", 1.0) if chain.prismatic[j] else ("°", 180.0 / np.pi)
+            problems.append(f"{where}: {chain.names[j]} = {q[j] * scale:g} {unit} is outside its limits "
+                            f"[{chain.lower[j] * scale:g}, {chain.upper[j] * scale:g}] {unit} (joints in rad / m)")
+    return problems

@@ -49,9 +49,14 @@ class Progress:
 class Executor:
     """One trajectory, ticked by the control loop; the state is explicit (phase, τ, σ)."""
 
-    def __init__(self, trajectory: JointTrajectory, cfg: ExecutorConfig):
+    def __init__(self, trajectory: JointTrajectory, cfg: ExecutorConfig,
+                 limits: tuple[F64, F64] | None = None):
+        """``limits``: the joints' (lower, upper); the reference never leaves them (a spline
+        through knots at a limit overshoots it by millimetres), and no speed is fed forward past
+        them."""
         self.trajectory = trajectory
         self.cfg = cfg
+        self.limits = limits
         self.phase: Phase = "idle"
         self.tau = 0.0
         self.rate = 0.0
@@ -123,6 +128,11 @@ class Executor:
         q = traj.position(self.tau)
         v = traj.velocity(self.tau) * self.rate
         ahead = traj.velocity(self.tau + self.rate * np.asarray(preview_s, dtype=float)) * self.rate
+        if self.limits is not None:
+            lo, hi = self.limits
+            at = ((q <= lo) & (v < 0)) | ((q >= hi) & (v > 0))
+            q = np.clip(q, lo, hi)
+            v, ahead = np.where(at, 0.0, v), np.where(at, 0.0, ahead)
         return Reference(q=q, v=v, v_ahead=ahead)
 
     def progress(self) -> Progress:

@@ -140,6 +140,8 @@ class Plan:
     obstacles: Obstacles | None = None
     # pass 1: the spray is on along the segment from each point to the next (N,; the last False)
     sprays: NDArray[np.bool_] | None = None
+    # pieces of the executed spline still sweeping after the routing rounds (reported)
+    unrouted: list[SweepingMove] = field(default_factory=list)
 
     @property
     def passes(self) -> int:
@@ -151,8 +153,9 @@ class Plan:
 
     @property
     def sweeping(self) -> list[SweepingMove]:
-        """The transits whose legs would sweep the boom within the link clearance of the cloud."""
-        return [t.sweep for t in self.transits if t.sweep is not None]
+        """The transits whose legs would sweep the boom within the link clearance of the cloud,
+        and any piece of the executed spline the routing left sweeping."""
+        return [t.sweep for t in self.transits if t.sweep is not None] + self.unrouted
 
     def pass_points(self, k: int) -> tuple[F64, F64, F64, F64, NDArray[np.bool_], list[str | None], F64]:
         """Pass k (0-based): positions, directions, surface points, joints (NaN rows where not
@@ -379,32 +382,33 @@ def _obstacles(surface: TargetSurface, cfg: TrajectoryConfig, chain: Chain) -> O
 
 def _routed(geo: Geometry, sched: Schedule, cfg: SprayConfig, chain: Chain, obstacles: Obstacles, q: F64,
             reachable: NDArray[np.bool_], reason: list[str | None], seed: F64 | None
-            ) -> tuple[list[Transit], NDArray[np.bool_], list[str | None]]:
+            ) -> tuple[list[Transit], NDArray[np.bool_], list[str | None], list[SweepingMove]]:
     """The pass's transits routed round the cloud (:func:`route_transits`), then the executed
     spline between them looked at (:func:`sweeping_pieces`, on the pass's timing): a piece that
-    would sweep becomes a transit too, and the pass is routed and timed again (up to
-    ``_PIECE_ROUNDS`` rounds; after the last, the pieces found are made transits unlooked-at by
-    the spline check, their straight legs looked at as every transit's are)."""
+    would sweep becomes a transit too, and the pass is routed and timed again, up to
+    ``_PIECE_ROUNDS`` times. Also returned: the pieces that still sweep after the last (none
+    where the rounds settled), for the report."""
     tc = cfg.trajectory
     detours = Detours(chain, obstacles)
     also: set[tuple[int, int]] = set()
-    for k in range(_PIECE_ROUNDS + 1):
+    for _ in range(_PIECE_ROUNDS + 1):
         transits, ok, why = route_transits(detours, q, reachable, reason, tc.max_joint_step,
                                            cfg.timing.limit_fraction, seed, also)
-        if k == _PIECE_ROUNDS:
-            break
         qq = np.where(ok[:, None], q, np.nan)
+        if ok.sum() < 2:
+            return transits, ok, why, []
         timing = time_path(geo.path.positions, qq, _asked(geo, sched, cfg), chain.max_speed,
                            chain.max_accel, cfg.timing, transits)
         traj, where = pass_trajectory(geo.path.positions, timing.times, qq, [t for t in transits if t.start >= 0])
+        left = sweeping_pieces(obstacles, chain, traj, where, ok, transits)
         run = np.flatnonzero(ok)
         # a piece at a hole belongs to the move between the reachable points either side of it
         new = {(int(run[np.searchsorted(run, m.start, side="right") - 1]), int(run[np.searchsorted(run, m.end)]))
-               for m in sweeping_pieces(obstacles, chain, traj, where, ok, transits)} - also
+               for m in left} - also
         if not new:
             break
         also |= new
-    return transits, ok, why
+    return transits, ok, why, left
 
 
 def plan_spray(surface: TargetSurface, solver: IKSolver, cfg: SprayConfig,
@@ -434,16 +438,17 @@ def plan_spray(surface: TargetSurface, solver: IKSolver, cfg: SprayConfig,
         idx = np.flatnonzero(reachable)
         reason[idx[~clear]] = np.array(why, dtype=object)[~clear]
         reachable[idx[~clear]] = False
+    unrouted: list[SweepingMove] = []
     if obstacles is None:
         transits = plan_transits(None, solver.chain, joints.q, reachable, cfg.trajectory.max_joint_step,
                                  cfg.timing.limit_fraction, seed)
     else:
-        transits, reachable, why = _routed(geo, sched, cfg, solver.chain, obstacles, joints.q, reachable,
-                                           list(reason), seed)
+        transits, reachable, why, unrouted = _routed(geo, sched, cfg, solver.chain, obstacles, joints.q,
+                                                     reachable, list(reason), seed)
         reason = np.array(why, dtype=object)
     step("clearance")
     timing, predicted, stats, sprays = lay_layer(geo, sched, joints.q, reachable, solver.chain, cfg, step,
                                                  transits)
     return Plan(geo.region, sched, geo.path, joints, reachable, list(reason), timing, geo.grid,
                 geo.mask, geo.required_mm, predicted, stats, cfg.path.standoff_m, transits, obstacles,
-                sprays)
+                sprays, unrouted)

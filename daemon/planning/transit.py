@@ -87,14 +87,19 @@ def _sweep_postures(chain: Chain, at: Callable[[NDArray[np.int64], F64], F64], m
     return which, f
 
 
-def _worst(obstacles: Obstacles, chain: Chain, which: NDArray[np.int64], q: F64, moves: int
-           ) -> tuple[F64, F64, F64, NDArray[np.int64]]:
-    """Per move (``which``: the move of each posture q): the smallest clearance margin (the
-    nozzle's distance less what it keeps over the link clearance, or a link's signed gap) and,
-    where it is smallest, the nozzle's distance, the links' gap and which link."""
+def _worst(obstacles: Obstacles, chain: Chain, which: NDArray[np.int64], f: F64, q: F64, moves: int,
+           share: float) -> tuple[F64, F64, F64, NDArray[np.int64]]:
+    """Per move (``which``: the move of each posture q, at fraction ``f`` of it): the smallest
+    clearance margin (the nozzle's distance less what it keeps over the link clearance, or a
+    link's signed gap) and, where it is smallest, the nozzle's distance, the links' gap and which
+    link. Between two postures ``share`` of the link clearance of link travel apart a point may
+    pass a rock point at L from both at about L / √(1 + share²/4): the postures inside a move
+    (not its two ends, which are the postures themselves) keep that much more."""
     c = obstacles.cfg
     tip, gap, link = obstacles.margins(chain, q)
-    worst = np.minimum(tip - (c.nozzle_clearance_m - c.link_clearance_m), gap)
+    between = (f > 0.0) & (f < 1.0)
+    slack = np.where(between, c.link_clearance_m * (np.sqrt(1.0 + 0.25 * share ** 2) - 1.0), 0.0)
+    worst = np.minimum(tip - (c.nozzle_clearance_m - c.link_clearance_m), gap) - slack
     order = np.lexsort((worst, which))
     pick = order[np.searchsorted(which[order], np.arange(moves))]
     return worst[pick], tip[pick], gap[pick], link[pick]
@@ -126,7 +131,7 @@ def leg_clearance(obstacles: Obstacles, chain: Chain, qa: F64, qb: F64, step_sha
     c = obstacles.cfg
     share = c.sweep_step_share if step_share is None else step_share
     which, f = _sweep_postures(chain, at, m0, share * c.link_clearance_m)
-    return _worst(obstacles, chain, which, at(which, f), len(qa))
+    return _worst(obstacles, chain, which, f, at(which, f), len(qa), share)
 
 
 def sweeping_pieces(obstacles: Obstacles, chain: Chain, traj: JointTrajectory, where: NDArray[np.int64],
@@ -135,9 +140,10 @@ def sweeping_pieces(obstacles: Obstacles, chain: Chain, traj: JointTrajectory, w
     :func:`daemon.planning.timing.pass_trajectory`) between consecutive path points, other than
     the transits' legs (looked at already), that would come within the clearance, looked at at
     postures along the spline itself: every piece that starts or ends at a hole (a point of the
-    path without ``reachable`` joints, which the spline crosses on bridged joints), and every
-    other piece along which a link point travels more than ``spline_check_travel_m`` (a shorter
-    one stays close to its two checked ends)."""
+    path without ``reachable`` joints, which the spline crosses on bridged joints), every piece
+    along which a link point travels more than ``spline_check_travel_m``, and a shorter piece
+    where an end keeps less than the link clearance plus that travel (the rest stay farther from
+    everything than they can move)."""
     legs = {(t.start, t.end) for t in transits if len(t.q) == 2}
     a, b = where[:-1], where[1:]
     spline = (a >= 0) & (b >= 0) & np.array([(int(x), int(y)) not in legs for x, y in zip(a, b, strict=True)],
@@ -145,7 +151,14 @@ def sweeping_pieces(obstacles: Obstacles, chain: Chain, traj: JointTrajectory, w
     hole = spline & (~reachable[np.maximum(a, 0)] | ~reachable[np.maximum(b, 0)])
     origins = chain.frames(traj.q)[:, :, :3, 3]
     travel = np.max(np.linalg.norm(np.diff(origins, axis=0), axis=2), axis=1)
-    look = np.flatnonzero(hole | (spline & (travel > obstacles.cfg.spline_check_travel_m)))
+    c = obstacles.cfg
+    long = spline & (travel > c.spline_check_travel_m)
+    short = spline & ~hole & ~long
+    if short.any():
+        tip, gap, _ = obstacles.margins(chain, traj.q)
+        knot = np.minimum(tip - (c.nozzle_clearance_m - c.link_clearance_m), gap)
+        short &= np.minimum(knot[:-1], knot[1:]) < c.link_clearance_m + travel
+    look = np.flatnonzero(hole | long | short)
     if look.size == 0:
         return []
     t0, dt = traj.times[look], np.diff(traj.times)[look]
@@ -153,9 +166,8 @@ def sweeping_pieces(obstacles: Obstacles, chain: Chain, traj: JointTrajectory, w
     def at(w: NDArray[np.int64], f: F64) -> F64:
         return np.asarray(traj.spline(t0[w] + f * dt[w]))
 
-    c = obstacles.cfg
     which, f = _sweep_postures(chain, at, np.full(len(look), 2), c.sweep_step_share * c.link_clearance_m)
-    worst, tip, gap, link = _worst(obstacles, chain, which, at(which, f), len(look))
+    worst, tip, gap, link = _worst(obstacles, chain, which, f, at(which, f), len(look), c.sweep_step_share)
     names = [lk.name for lk in chain.links]
     out = []
     for g in np.flatnonzero(worst < obstacles.cfg.link_clearance_m):

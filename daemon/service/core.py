@@ -342,8 +342,6 @@ class Service:
         except Exception as exc:
             error = exc
         with self.lock:
-            if self.move is not None and self.move.finished:
-                self.move = None
             if not self._current(job):
                 self.events.add("info", "job", f"scan {job.id} discarded (aborted)")
                 return
@@ -366,13 +364,12 @@ class Service:
                          ) -> tuple[F64, Callable[[], Any]]:
         """Move the boom to further scan pose ``k`` clear of the first scan's cloud and take the
         scan there: (the joints it was taken at, the capture to run)."""
-        target = np.asarray(pose, dtype=float)
+        target = np.asarray(pose, dtype=float)  # its length and limits checked when the config loaded
         name = f"scan pose {k + 2}"
-        if target.shape != (self.chain.n,) or not np.isfinite(target).all():
-            raise JobError(f"daemon.toml [jobs] scan_poses: {name} needs {self.chain.n} finite joint "
-                           f"values ({', '.join(self.chain.names)})")
-        if np.any(target < self.chain.lower) or np.any(target > self.chain.upper):
-            raise JobError(f"daemon.toml [jobs] scan_poses: {name} is outside the joints' limits")
+        clear, why = obstacles.check(self.chain, target[None])
+        if not clear[0]:
+            raise JobError(f"{name} itself is too near the first scan's cloud ({why[0]}); change "
+                           "daemon.toml [jobs] scan_poses")
         with self.lock:
             q_now = self._joints_now("scan")
         job.progress(f"planning the move to {name}", at)

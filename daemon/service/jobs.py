@@ -253,7 +253,7 @@ class SegmentRun:
         self.executor_cfg = executor
         self.segments = segments
         self.index = 0
-        self.executor = Executor(segments[0].trajectory, executor)
+        self.executor = Executor(segments[0].trajectory, executor, (chain.lower, chain.upper))
         self.executor.start()
         self.settling_s = 0.0
         self.settled = True
@@ -297,7 +297,7 @@ class SegmentRun:
                 self.outcome = "done"
         elif not last and ex.phase in ("settling", "done"):
             self.index += 1
-            self.executor = Executor(self.segment.trajectory, self.executor_cfg)
+            self.executor = Executor(self.segment.trajectory, self.executor_cfg, (self.chain.lower, self.chain.upper))
             self.executor.start()
 
     def fault(self) -> None:

@@ -77,7 +77,7 @@ class Machine:
             ("spraying", "pause"): "paused", ("paused", "resume"): "spraying",
             ("spraying", "abort"): "stopping", ("paused", "abort"): "stopping",
             ("spraying", "spray_done"): "idle", ("paused", "spray_done"): "idle",
-            ("stopping", "spray_done"): "idle",
+            ("stopping", "spray_done"): self._rest(),
         }
         nxt = table.get((s, cmd))
         if nxt is None:

@@ -22,6 +22,11 @@ def test_cfg(test_cfg: Config) -> Config:
     return dataclasses.replace(test_cfg, daemon=test_cfg.daemon.model_copy(update={"jobs": jobs}))
 
 
+def _start_joints(daemon: Daemon) -> list[float]:
+    """The boom's joints at start-up ([sim] start_joints)."""
+    return list(daemon.service.cfg.daemon.sim.start_joints)
+
+
 async def test_a_scan_from_two_poses_is_merged_and_leaves_the_boom_at_the_second(daemon: Daemon) -> None:
     assert (await daemon.post("/api/jobs/scan")).status_code == 202
     s = await daemon.wait("the move", lambda s: s["job"] is not None and s["job"]["phase"].startswith("moving"))
@@ -29,9 +34,11 @@ async def test_a_scan_from_two_poses_is_merged_and_leaves_the_boom_at_the_second
     s = await daemon.wait("the scan", lambda s: s["state"] == "idle" and s["scan"] is not None)
     assert s["valves"] == "hold" and not s["faults"]
     measured = np.array([j["measured"] for j in s["joints"]], dtype=float)
-    units = np.array([j["unit"] == "m" for j in s["joints"]])
-    target = np.where(units, POSE, np.degrees(POSE))
-    assert np.max(np.abs(measured - target)) < 0.5  # at the pose (deg / m), held there
+    metres = np.array([j["unit"] == "m" for j in s["joints"]])
+    target = np.where(metres, POSE, np.degrees(POSE))
+    assert (np.abs(measured - target) < np.where(metres, 0.02, 0.5)).all()  # at the pose, held there
+    start = _start_joints(daemon)
+    assert abs(measured[2] - start[2]) > 0.3  # tele1 went out 0.4 m to get there
     events = (await daemon.client.get("/api/events")).json()
     done = [e["message"] for e in events if "done:" in e["message"] and "scan" in e["message"]]
     assert done and "from 2 poses (merged)" in done[0]

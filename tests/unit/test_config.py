@@ -60,6 +60,18 @@ def test_inverted_limits_are_rejected(cfgdir: Path) -> None:
     assert "not below upper limit" in str(exc.value)
 
 
+def test_a_scan_pose_must_fit_the_boom(cfgdir: Path) -> None:
+    """[jobs] scan_poses are checked against machine.toml when the config loads, not after the
+    first scan: the count of joint values, and each joint's limits, naming the joint."""
+    pose = "scan_poses = [[0.0, 0.25, 2.8, -0.25, 0.0, 1.8, 0.0, 0.0]]"
+    _edit(cfgdir / "daemon.toml", pose, "scan_poses = [[0.0, 0.25, 3.8, -0.25, 0.0, 1.8, 0.0, 0.0], [0.0, 0.25]]")
+    with pytest.raises(ConfigError) as exc:
+        load_config(cfgdir)
+    text = str(exc.value)
+    assert "daemon.toml: [jobs] scan_poses[0]: tele1 = 3.8 m is outside its limits [0, 3] m" in text
+    assert "scan_poses[1]: needs 8 joint values" in text
+
+
 def test_toml_syntax_error_names_the_file(cfgdir: Path) -> None:
     (cfgdir / "machine.toml").write_text("name = \n")
     with pytest.raises(ConfigError) as exc:

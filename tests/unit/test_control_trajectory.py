@@ -134,3 +134,20 @@ def test_commands_that_do_not_apply_are_refused(chain: Chain) -> None:
         ex.start()
     with pytest.raises(ExecutorError, match="cannot resume"):
         ex.resume()
+
+
+def test_the_reference_stays_within_the_joint_limits(chain: Chain) -> None:
+    """A spline through knots on tele1's upper limit overshoots it between them; with the limits
+    given, the executor's reference stops at the limit and feeds no speed past it."""
+    j = chain.index("tele1")
+    q = np.tile(chain.mid, (4, 1))
+    q[:, j] = [chain.upper[j] - 0.5, chain.upper[j], chain.upper[j], chain.upper[j] - 0.5]
+    traj = JointTrajectory.through([0.0, 1.0, 1.4, 2.4], q)
+    t = np.linspace(0.0, traj.duration, 481)
+    assert np.asarray(traj.spline(t))[:, j].max() > chain.upper[j] + 1e-3  # the overshoot
+    ex = Executor(traj, ExecutorConfig(), (chain.lower, chain.upper))
+    ex.start()
+    refs = [ex.tick(0.005, np.zeros(8)) for _ in range(480)]
+    top = np.array([r.q[j] for r in refs])
+    assert top.max() <= chain.upper[j] and np.isclose(top.max(), chain.upper[j])
+    assert all(r.v[j] <= 0.0 for r in refs if r.q[j] >= chain.upper[j])

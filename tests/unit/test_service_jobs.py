@@ -258,6 +258,7 @@ def test_the_spray_is_on_only_inside_a_pass_window_while_the_path_runs(rig: Rig,
         on.setdefault(run.segment.name, []).append((run.executor.tau, run.spraying))
         if run.finished:
             break
+    assert run.outcome == "done"
     assert not any(s for _, s in on["approach"] + on["settle"] + on["pass 2/2"])
-    first = [(t, s) for t, s in on["pass 1/2"] if run.outcome and t < 2.0]
+    first = [(t, s) for t, s in on["pass 1/2"] if t < 2.0]
     assert any(s for _, s in first) and all(s == (0.5 <= t < 1.5) for t, s in first)

@@ -122,3 +122,5 @@ def test_any_command_sequence_keeps_the_invariants(cmds: list[Command]) -> None:
             assert after == "estop"
         if c == "spray":
             assert not m.has_plan and after == "spraying"
+        if after in ("idle", "ready"):
+            assert (after == "ready") == m.has_plan  # at rest, the state says whether a plan is loaded
