@@ -90,6 +90,8 @@ class Obstacles:
         self.rock = RockCloud(cloud, normals, voxel_m, self.bound)
         self._goal: tuple[Chain, Clearance] | None = None
         self._links: LinkSampler | None = None
+        self._memo: dict[bytes, tuple[float, float, int]] = {}
+        self._memo_chain: Chain | None = None
 
     def goal(self, chain: Chain) -> Clearance:
         """The IK's clearance goal for ``chain`` on this cloud (built once: it thins the cloud
@@ -103,7 +105,23 @@ class Obstacles:
     def margins(self, chain: Chain, q: F64) -> tuple[F64, F64, NDArray[np.int64]]:
         """For joint rows q (N, n, no NaN): the nozzle tip's distance to the cloud (N,), the
         smallest signed gap of any link point (N,; negative behind the rock) and which link it is
-        (capped at the search bound: farther is simply clear)."""
+        (capped at the search bound: farther is simply clear). A posture looked up before is not
+        looked up again (the planner asks for the same ones: a point's posture, then the legs and
+        spline pieces from it, a search's tree nodes, then legs from them)."""
+        q = np.ascontiguousarray(q, dtype=float)
+        if self._memo_chain is not chain:
+            self._memo, self._memo_chain = {}, chain
+        keys = [row.tobytes() for row in q]
+        new = [i for i, k in enumerate(keys) if k not in self._memo]
+        if new:
+            rows = np.array(new)
+            for i, m in zip(rows, zip(*self._look_up(chain, q[rows]), strict=True), strict=True):
+                self._memo[keys[i]] = m
+        got = [self._memo[k] for k in keys]
+        return (np.array([g[0] for g in got], dtype=float), np.array([g[1] for g in got], dtype=float),
+                np.array([g[2] for g in got], dtype=np.int64))
+
+    def _look_up(self, chain: Chain, q: F64) -> tuple[F64, F64, NDArray[np.int64]]:
         n = len(q)
         sampler = self._sampler(chain)
         pts = sampler(q)  # (S, N, 3): the link samples, the nozzle tip (a link's end too) last
