@@ -149,6 +149,15 @@ class LinkSampler:
         self.frac = np.ascontiguousarray(np.concatenate([f for _, f in samples if len(f)]), dtype=float)
         self._kernel: tuple[Any, ...] | None = None
 
+    @classmethod
+    def origins(cls, chain: Chain) -> LinkSampler:
+        """Every D-H frame origin, the base's first and the nozzle tip last (L + 1 points)."""
+        out = cls(chain, 1e9, tip=True)
+        n = len(chain.links)
+        out.seg = np.ascontiguousarray(np.append(np.arange(n), n - 1), dtype=np.int64)
+        out.frac = np.ascontiguousarray(np.append(np.zeros(n), 1.0), dtype=float)
+        return out
+
     def __call__(self, q: F64) -> F64:
         """The samples (S, N, 3) of postures q (N, n), by the compiled kernel (one walk of the
         chain per posture)."""

@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 
 from daemon.control.trajectory import JointTrajectory, rest_to_rest_s
 from daemon.kinematics.chain import Chain
+from daemon.kinematics.clearance import LinkSampler
 from daemon.planning.surface import F64
 from daemon.planning.trajectory import Obstacles, link_gap
 
@@ -69,9 +70,14 @@ def _sweep_postures(chain: Chain, at: Callable[[NDArray[np.int64], F64], F64], m
     per cent of the arc: a near full turn of the roll is looked at along its circle). A point
     along a link moves no farther than the farther of the link's two frame origins, so the
     origins measure it."""
+    frame_origins = _origins(chain)
+
+    def origins_at(w: NDArray[np.int64], f: F64) -> F64:
+        return np.transpose(frame_origins(at(w, f)), (1, 0, 2))
+
     which = np.repeat(np.arange(len(m0)), m0 + 1)
     f = np.concatenate([np.linspace(0.0, 1.0, k + 1) for k in m0])
-    origins = chain.frames(at(which, f))[:, :, :3, 3]
+    origins = origins_at(which, f)
     for _ in range(16):
         chord = np.max(np.linalg.norm(np.diff(origins, axis=0), axis=2), axis=1)
         split = (which[1:] == which[:-1]) & (chord > limit)
@@ -81,10 +87,21 @@ def _sweep_postures(chain: Chain, at: Callable[[NDArray[np.int64], F64], F64], m
         mid_f = 0.5 * (f[:-1] + f[1:])[split]
         which = np.concatenate([which, mid_w])
         f = np.concatenate([f, mid_f])
-        origins = np.concatenate([origins, chain.frames(at(mid_w, mid_f))[:, :, :3, 3]])
+        origins = np.concatenate([origins, origins_at(mid_w, mid_f)])
         order = np.lexsort((f, which))
         which, f, origins = which[order], f[order], origins[order]
     return which, f
+
+
+_ORIGINS: dict[int, tuple[Chain, LinkSampler]] = {}
+
+
+def _origins(chain: Chain) -> LinkSampler:
+    """The compiled walk to every frame origin of ``chain`` (built once per chain)."""
+    got = _ORIGINS.get(id(chain))
+    if got is None or got[0] is not chain:
+        got = _ORIGINS[id(chain)] = chain, LinkSampler.origins(chain)
+    return got[1]
 
 
 def _worst(obstacles: Obstacles, chain: Chain, which: NDArray[np.int64], f: F64, q: F64, moves: int,
