@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from daemon.kinematics.geometry import unit
@@ -377,16 +378,37 @@ def _process(points: F64, cfg: PerceptionConfig, design: DesignProfile, sensor: 
         arches = find_arches(q[ac], s_q[ac], th_q[ac], r_q[ac], line, design, cfg.arches)
     tm.mark("arches")
 
-    # thin objects hanging off the rock inside the band (a cable, a pipe) are not lining: lining in
-    # front of the profile, not on a found arch, whose returns lie on a line (station, arc,
-    # residual), where the rest of the arches' flanges and sides and the mesh are sheets
-    if dn.thin_width_m > 0:
-        front = np.flatnonzero((cls == PART_LINING) & (res_q < -dn.thin_front_m))
-        front = front[~steel_mask(s_q[front], th_q[front], r_q[front], arches, line, design,
-                                  cfg.arches.label_margin_m)]
+    # thin objects hanging off the rock inside the band (a cable, a pipe) are not lining: lining
+    # clearly in front of the rock right behind it, not on a found arch, whose returns lie on a
+    # line, where the rest of the arches' flanges and sides and the mesh are sheets or lie on the
+    # rock. The rock behind: a high quantile of the offsets from the design line (smooth along
+    # the surface, where the horseshoe's radius is not) in cells along the surface (station,
+    # arc), the median of a cell and its neighbours (rock fills most of them; the denoise bins
+    # are too coarse for a few centimetres on rough rock)
+    lin = np.flatnonzero(cls == PART_LINING)
+    if dn.thin_width_m > 0 and lin.size:
         # arc length from the floor's middle: the angles' seam lies under the floor
-        arc = np.mod(th_q[front] + 0.5 * np.pi, 2 * np.pi) * (r_q - res_q)[front]
-        wide = narrow(np.column_stack([s_q[front], arc, res_q[front]]), dn.thin_cell_m)
+        arc = np.mod(th_q[lin] + 0.5 * np.pi, 2 * np.pi) * (r_q - res_q)[lin]
+        cell = np.column_stack([(s_q[lin] - s0) / dn.thin_cell_m, arc / dn.thin_cell_m]
+                               ).astype(np.int64)
+        off = r_q[lin] - design.shape_radius(th_q[lin])
+        shape = (int(cell[:, 0].max()) + 1, int(cell[:, 1].max()) + 1)
+        key = cell[:, 0] * shape[1] + cell[:, 1]
+        # the rock's quantiles from an even sample of at most about 100 000 points (the sort is
+        # the step's cost; a cell keeps tens of them)
+        every = max(1, lin.size // 100_000)
+        k_s, o_s = key[::every], off[::every]
+        n_c = np.bincount(k_s, minlength=shape[0] * shape[1])
+        rock = np.full(n_c.size, -np.inf)
+        full = np.flatnonzero(n_c >= dn.thin_rock_min_points)
+        at = (np.cumsum(n_c) - n_c)[full] + (dn.thin_rock_quantile * (n_c[full] - 1)).astype(int)
+        rock[full] = o_s[np.lexsort((o_s, k_s))][at]
+        rock = ndimage.median_filter(rock.reshape(shape), size=3)
+        ahead = rock[cell[:, 0], cell[:, 1]] - off > dn.thin_front_m
+        ahead[ahead] = ~steel_mask(s_q[lin[ahead]], th_q[lin[ahead]], r_q[lin[ahead]], arches,
+                                   line, design, cfg.arches.label_margin_m)
+        front = lin[ahead]
+        wide = narrow(np.column_stack([s_q[front], arc[ahead], res_q[front]]), dn.thin_cell_m)
         thin = front[wide < dn.thin_width_m]
         if thin.size:
             comp_t, size_t = components(slu_q[thin], ob.grid_m)

@@ -194,17 +194,22 @@ class DenoiseConfig(StrictModel):
                                     "than this from the design is an object in front of it")
     face_band_m: float = Field(0.5, gt=0.0, le=10.0, description="the face starts this far "
                                "before the last station of the lining")
-    thin_front_m: float = Field(0.08, ge=0.0, le=5.0, description="a return in the band this "
-                                "far in front of the profile may be a thin object hanging off "
-                                "the rock (a cable, a pipe) …")
-    thin_cell_m: float = Field(0.15, gt=0.0, le=2.0, description="… it is, where its returns "
-                               "in front in a cell this large (station, arc, residual) …")
-    thin_width_m: float = Field(0.02, ge=0.0, le=1.0, description="… spread less than this "
-                                "across their narrowest direction (1σ; an arch's flange or the "
-                                "mesh is a sheet; 0: off) …")
+    thin_front_m: float = Field(0.15, ge=0.0, le=5.0, description="lining this far in front of "
+                                "the rock behind it may be a thin object hanging off the rock (a "
+                                "cable, a pipe) …")
+    thin_cell_m: float = Field(0.25, gt=0.01, le=2.0, description="… (the rock: cells this large "
+                               "along the surface …")
+    thin_rock_quantile: float = Field(0.75, ge=0.0, le=1.0, description="… this quantile of a "
+                                      "cell's offsets from the design line …")
+    thin_rock_min_points: int = Field(5, ge=1, le=10_000, description="… in cells of at least "
+                                      "this many points, the median of a cell and its "
+                                      "neighbours) …")
+    thin_width_m: float = Field(0.02, ge=0.0, le=1.0, description="… it is, where its returns in "
+                                "front in a cell (two grids half a cell apart) spread less than "
+                                "this (1σ) across their middle direction: a line, not a sheet "
+                                "(0: off) …")
     thin_min_points: int = Field(6, ge=1, le=10_000, description="… in a group of at least this "
-                                 "many such returns (not a corner of a flange)")
-
+                                 "many such returns (not a sliver of a sheet)")
 
 class SlicesConfig(StrictModel):
     """Step 8: slices along the centreline with their profiles and over/underbreak."""
