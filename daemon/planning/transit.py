@@ -217,7 +217,8 @@ def plan_transits(obstacles: Obstacles | None, chain: Chain, q: F64, reachable: 
     src = np.where(run[:-1] == len(q) - 1, -1, run[:-1]) if start is not None else run[:-1]
     dst = run[1:]
     rel = np.abs(np.diff(q[run], axis=0)) / chain.range
-    named = np.array([(int(a), int(b)) in set(also) for a, b in zip(src, dst, strict=True)], dtype=bool)
+    forced = set(also)
+    named = np.array([(int(a), int(b)) in forced for a, b in zip(src, dst, strict=True)], dtype=bool)
     long = np.flatnonzero((rel.max(axis=1) > max_step) | named)
     if long.size == 0:
         return []
