@@ -4,9 +4,12 @@ predicted thickness map out.
 ``plan_spray`` = ``plan_geometry`` (the target region; the arc spacing from the deposition model;
 the surface grid; the paper's spray points on the middle planes; the arcs and the serpentine
 pass) → ``plan_schedule`` (the required thickness under every point, the passes and the nozzle
-speeds that lay it) → joints for every point and the clearance check → ``lay_layer`` (the time
-parameterisation, the deposition and the statistics over the target). Each step is reported to
-the optional ``on_step`` hook, which the shell uses to time them; the core reads no clock.
+speeds that lay it) → joints for every point and the clearance check → the motion between the
+points routed and checked (``_routed``: transits for the long moves, detours round what they would
+sweep, the executed spline between them looked at; daemon/planning/transit.py) → ``lay_layer``
+(the time parameterisation, the deposition with the spray off along transits and holes, and the
+statistics over the target). Each step is reported to the optional ``on_step`` hook, which the
+shell uses to time them; the core reads no clock.
 
 Every pass runs the same points, alternately backwards (the next pass starts where the last one
 ended), so each lays the same layer: joints and times are solved once. ``Plan.arc_path`` gives one
