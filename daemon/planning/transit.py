@@ -9,8 +9,11 @@ its range) is a :class:`Transit`: the nozzle stops at both ends, the spray is of
 run straight legs from rest to rest through its postures (the executed trajectory's two-knot
 pieces, :class:`~daemon.control.trajectory.JointTrajectory`), so what runs is exactly what was
 checked. Every leg is looked at at postures interpolated in joint space, so many that no link
-point moves more than the link clearance between two (``_sweep_postures``); a leg that would come
-within the link clearance of the cloud or behind the rock is reported (:class:`SweepingMove`).
+point moves more than ``sweep_step_share`` of the link clearance between two (:func:`leg_clearance`).
+A transit whose straight leg would come within the clearance of the cloud (or behind the rock)
+gets via postures from a joint-space search (:class:`Detours`), or costs points, or is reported
+(:class:`SweepingMove`; :func:`route_transits`). The executed spline between the transits is
+looked at too (:func:`sweeping_pieces`): a piece of it that would sweep becomes a transit.
 """
 
 from __future__ import annotations
