@@ -441,6 +441,7 @@ def plan_spray(surface: TargetSurface, solver: IKSolver, cfg: SprayConfig,
         idx = np.flatnonzero(reachable)
         reason[idx[~clear]] = np.array(why, dtype=object)[~clear]
         reachable[idx[~clear]] = False
+    step("clearance")
     unrouted: list[SweepingMove] = []
     if obstacles is None:
         transits = plan_transits(None, solver.chain, joints.q, reachable, cfg.trajectory.max_joint_step,
@@ -449,7 +450,7 @@ def plan_spray(surface: TargetSurface, solver: IKSolver, cfg: SprayConfig,
         transits, reachable, why, unrouted = _routed(geo, sched, cfg, solver.chain, obstacles, joints.q,
                                                      reachable, list(reason), seed)
         reason = np.array(why, dtype=object)
-    step("clearance")
+    step("routing")
     timing, predicted, stats, sprays = lay_layer(geo, sched, joints.q, reachable, solver.chain, cfg, step,
                                                  transits)
     return Plan(geo.region, sched, geo.path, joints, reachable, list(reason), timing, geo.grid,
