@@ -84,7 +84,8 @@ class LoopConfig(StrictModel):
 
 
 class JobsConfig(StrictModel):
-    """How a spray job moves the boom around the plan, and the LiDAR mount correction."""
+    """How the jobs move the boom (the spray job round its plan, the scan job to its further
+    scan poses), and the LiDAR mount correction."""
 
     approach_slowdown: float = Field(
         1.5, ge=1.0, le=10.0,
