@@ -134,7 +134,17 @@ class LinkSampler:
     ``sample_m`` apart at the segment's longest (over the joints' limits; a telescope's samples
     spread as it extends). ``tip``: include the nozzle tip (the last origin)."""
 
-    def __init__(self, chain: Chain, sample_m: float, tip: bool = False):
+    def __init__(self, chain: Chain, seg: NDArray[np.int64], frac: F64):
+        """Sample s on the segment from frame origin ``seg[s]`` to the next, at fraction
+        ``frac[s]`` (see :meth:`along` and :meth:`origins`)."""
+        self.chain = chain
+        self.seg = np.ascontiguousarray(seg, dtype=np.int64)
+        self.frac = np.ascontiguousarray(frac, dtype=float)
+        self._kernel: tuple[Any, ...] | None = None
+
+    @classmethod
+    def along(cls, chain: Chain, sample_m: float, tip: bool = False) -> LinkSampler:
+        """Samples at most ``sample_m`` apart along every segment at its longest."""
         F = chain.frames(np.stack([chain.lower, chain.upper]))[:, :, :3, 3]
         longest = np.linalg.norm(np.diff(F, axis=1), axis=2).max(axis=0)
         last = len(chain.links) - 1
@@ -142,21 +152,14 @@ class LinkSampler:
                    for k, L in enumerate(longest) if L > 1e-9]
         if not tip:
             samples = [(k, f[f < 0.999] if k == last else f) for k, f in samples]
-        self.chain = chain
-        # sample s lies on segment seg[s] (frame seg to frame seg + 1) at fraction frac[s]
-        self.seg = np.ascontiguousarray(np.concatenate([np.full(len(f), k) for k, f in samples if len(f)]),
-                                        dtype=np.int64)
-        self.frac = np.ascontiguousarray(np.concatenate([f for _, f in samples if len(f)]), dtype=float)
-        self._kernel: tuple[Any, ...] | None = None
+        return cls(chain, np.concatenate([np.full(len(f), k) for k, f in samples if len(f)]),
+                   np.concatenate([f for _, f in samples if len(f)]))
 
     @classmethod
     def origins(cls, chain: Chain) -> LinkSampler:
         """Every D-H frame origin, the base's first and the nozzle tip last (L + 1 points)."""
-        out = cls(chain, 1e9, tip=True)
         n = len(chain.links)
-        out.seg = np.ascontiguousarray(np.append(np.arange(n), n - 1), dtype=np.int64)
-        out.frac = np.ascontiguousarray(np.append(np.zeros(n), 1.0), dtype=float)
-        return out
+        return cls(chain, np.append(np.arange(n), n - 1), np.append(np.zeros(n), 1.0))
 
     def __call__(self, q: F64) -> F64:
         """The samples (S, N, 3) of postures q (N, n), by the compiled kernel (one walk of the
@@ -186,7 +189,7 @@ class Clearance:
         self.chain = chain
         self.margin = float(margin_m)
         # the last segment ends at the nozzle tip, which the task puts at its stand-off
-        self.sampler = LinkSampler(chain, sample_m)
+        self.sampler = LinkSampler.along(chain, sample_m)
         self.seg, self.frac = self.sampler.seg, self.sampler.frac
 
     def _points(self, q: F64) -> tuple[F64, F64]:

@@ -332,17 +332,18 @@ def _asked(geo: Geometry, sched: Schedule, cfg: SprayConfig) -> F64:
 
 
 def lay_layer(geo: Geometry, sched: Schedule, q: F64, reachable: NDArray[np.bool_], chain: Chain,
-              cfg: SprayConfig, on_step: Hook | None = None, transits: Sequence[Transit] = ()
-              ) -> tuple[Timing, F64, LayerStats, NDArray[np.bool_]]:
+              cfg: SprayConfig, on_step: Hook | None = None, transits: Sequence[Transit] = (),
+              timing: Timing | None = None) -> tuple[Timing, F64, LayerStats, NDArray[np.bool_]]:
     """Time the pass (joint rows q, NaN where not reachable; ``transits`` stop the nozzle and
-    take their legs' time, spray off) and predict the layer of all passes on the target:
-    (timing, thickness (S, A) mm NaN outside the target, statistics, and where the spray is on:
-    the segment from each point to the next, (N,))."""
+    take their legs' time, spray off; ``timing``: that timing if already made) and predict the
+    layer of all passes on the target: (timing, thickness (S, A) mm NaN outside the target,
+    statistics, and where the spray is on: the segment from each point to the next, (N,))."""
     step = on_step or (lambda _name: None)
     path, dep, grid, mask = geo.path, cfg.deposition, geo.grid, geo.mask
     asked = _asked(geo, sched, cfg)
-    timing = time_path(path.positions, np.where(reachable[:, None], q, np.nan), asked,
-                       chain.max_speed, chain.max_accel, cfg.timing, transits)
+    if timing is None:
+        timing = time_path(path.positions, np.where(reachable[:, None], q, np.nan), asked,
+                           chain.max_speed, chain.max_accel, cfg.timing, transits)
     step("timing")
     ds = np.linalg.norm(np.diff(path.positions, axis=0), axis=1)
     slow = timing.dt > cfg.timing.reconfigure_slowdown * ds / np.maximum(asked[:-1], 1e-9)
@@ -385,12 +386,12 @@ def _obstacles(surface: TargetSurface, cfg: TrajectoryConfig, chain: Chain) -> O
 
 def _routed(geo: Geometry, sched: Schedule, cfg: SprayConfig, chain: Chain, obstacles: Obstacles, q: F64,
             reachable: NDArray[np.bool_], reason: list[str | None], seed: F64 | None
-            ) -> tuple[list[Transit], NDArray[np.bool_], list[str | None], list[SweepingMove]]:
+            ) -> tuple[list[Transit], NDArray[np.bool_], list[str | None], list[SweepingMove], Timing | None]:
     """The pass's transits routed round the cloud (:func:`route_transits`), then the executed
     spline between them looked at (:func:`sweeping_pieces`, on the pass's timing): a piece that
     would sweep becomes a transit too, and the pass is routed and timed again, up to
     ``_PIECE_ROUNDS`` times. Also returned: the pieces that still sweep after the last (none
-    where the rounds settled), for the report."""
+    where the rounds settled), for the report, and the timing of the transits returned."""
     tc = cfg.trajectory
     detours = Detours(chain, obstacles)
     also: set[tuple[int, int]] = set()
@@ -399,7 +400,7 @@ def _routed(geo: Geometry, sched: Schedule, cfg: SprayConfig, chain: Chain, obst
                                            cfg.timing.limit_fraction, seed, also)
         qq = np.where(ok[:, None], q, np.nan)
         if ok.sum() < 2:
-            return transits, ok, why, []
+            return transits, ok, why, [], None
         timing = time_path(geo.path.positions, qq, _asked(geo, sched, cfg), chain.max_speed,
                            chain.max_accel, cfg.timing, transits)
         traj, where = pass_trajectory(geo.path.positions, timing.times, qq, [t for t in transits if t.start >= 0])
@@ -411,7 +412,7 @@ def _routed(geo: Geometry, sched: Schedule, cfg: SprayConfig, chain: Chain, obst
         if not new:
             break
         also |= new
-    return transits, ok, why, left
+    return transits, ok, why, left, timing
 
 
 def plan_spray(surface: TargetSurface, solver: IKSolver, cfg: SprayConfig,
@@ -443,16 +444,17 @@ def plan_spray(surface: TargetSurface, solver: IKSolver, cfg: SprayConfig,
         reachable[idx[~clear]] = False
     step("clearance")
     unrouted: list[SweepingMove] = []
+    timed: Timing | None = None
     if obstacles is None:
         transits = plan_transits(None, solver.chain, joints.q, reachable, cfg.trajectory.max_joint_step,
                                  cfg.timing.limit_fraction, seed)
     else:
-        transits, reachable, why, unrouted = _routed(geo, sched, cfg, solver.chain, obstacles, joints.q,
-                                                     reachable, list(reason), seed)
+        transits, reachable, why, unrouted, timed = _routed(geo, sched, cfg, solver.chain, obstacles,
+                                                            joints.q, reachable, list(reason), seed)
         reason = np.array(why, dtype=object)
     step("routing")
     timing, predicted, stats, sprays = lay_layer(geo, sched, joints.q, reachable, solver.chain, cfg, step,
-                                                 transits)
+                                                 transits, timed)
     return Plan(geo.region, sched, geo.path, joints, reachable, list(reason), timing, geo.grid,
                 geo.mask, geo.required_mm, predicted, stats, cfg.path.standoff_m, transits, obstacles,
                 sprays, unrouted)

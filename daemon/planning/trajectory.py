@@ -140,7 +140,7 @@ class Obstacles:
         """The points looked at along ``chain``'s links (``link_sample_m`` apart at most), the same
         for a posture whatever else is in the batch, and the nozzle tip last."""
         if self._links is None or self._links.chain is not chain:
-            self._links = LinkSampler(chain, self.cfg.link_sample_m, tip=True)
+            self._links = LinkSampler.along(chain, self.cfg.link_sample_m, tip=True)
         return self._links
 
     def check(self, chain: Chain, q: F64) -> tuple[NDArray[np.bool_], list[str | None]]:

@@ -41,7 +41,15 @@ class SweepingMove:
     end: int
     step: float  # the largest joint step, as a share of that joint's range
     closest_m: float  # the smallest clearance on the way (negative: behind the rock surface)
-    what: str
+    what: str  # the whole sentence: which move would sweep what
+    swept: str = ""  # what it would sweep: "the nozzle 0.12 m from the cloud", "link tilt 0.20 m …"
+
+
+def _swept(chain: Chain, worst: float, tip: float, gap: float, link: int) -> str:
+    """What a move would sweep at its worst posture: the nozzle or the link that comes nearest."""
+    if worst < gap:
+        return f"the nozzle {tip:.2f} m from the cloud"
+    return f"link {link_gap(chain.links[link].name, gap)}"
 
 
 @dataclass(frozen=True)
@@ -188,14 +196,12 @@ def sweeping_pieces(obstacles: Obstacles, chain: Chain, traj: JointTrajectory, w
 
     which, f = _sweep_postures(chain, at, np.full(len(look), 2), c.sweep_step_share * c.link_clearance_m)
     worst, tip, gap, link = _worst(obstacles, chain, which, f, at(which, f), len(look), c.sweep_step_share)
-    names = [lk.name for lk in chain.links]
     out = []
     for g in np.flatnonzero(worst < obstacles.cfg.link_clearance_m):
         i, j = int(a[look[g]]), int(b[look[g]])
-        what = (f"the nozzle {tip[g]:.2f} m from the cloud" if worst[g] < gap[g]
-                else f"link {link_gap(names[link[g]], gap[g])}")
+        what = _swept(chain, worst[g], tip[g], gap[g], link[g])
         out.append(SweepingMove(i, j, 0.0, float(min(tip[g], gap[g])),
-                                f"the spline from point {i} to point {j} would sweep {what}"))
+                                f"the spline from point {i} to point {j} would sweep {what}", what))
     return out
 
 
@@ -225,7 +231,6 @@ def plan_transits(obstacles: Obstacles | None, chain: Chain, q: F64, reachable: 
     long = np.flatnonzero((rel.max(axis=1) > max_step) | named)
     if long.size == 0:
         return []
-    names = [lk.name for lk in chain.links]
     qa, qb = q[run[long]], q[run[long + 1]]
     if obstacles is None:
         limit, worst = 0.0, np.full(len(qa), np.inf)
@@ -243,12 +248,11 @@ def plan_transits(obstacles: Obstacles | None, chain: Chain, q: F64, reachable: 
         sweep = None
         if worst[g] < limit:
             j = int(np.argmax(rel[k]))
-            what = (f"the nozzle {tip[g]:.2f} m from the cloud" if worst[g] < gap[g]
-                    else f"link {link_gap(names[link[g]], gap[g])}")
+            what = _swept(chain, worst[g], tip[g], gap[g], link[g])
             origin = "the boom's posture now" if a < 0 else f"point {a}"
             sweep = SweepingMove(a, b, float(rel[k, j]), closest,
                                  f"the move from {origin} to point {b} ({chain.names[j]} "
-                                 f"{rel[k, j] * 100:.0f} % of its range) would sweep {what}")
+                                 f"{rel[k, j] * 100:.0f} % of its range) would sweep {what}", what)
         out.append(Transit(a, b, legs, rest_to_rest_s(legs, vmax, amax), closest, sweep))
     return out
 
@@ -282,7 +286,6 @@ class Detours:
         self.connect = c.detour_join
         self.seed = c.detour_seed
         self._found: dict[bytes, F64 | None] = {}
-        self._share: float | None = None  # the legs' step share while searching
 
     def find(self, qa: F64, qb: F64) -> F64 | None:
         """Postures (K ≥ 3, n) from qa to qb with every straight leg clear, or None (each pair
@@ -296,12 +299,10 @@ class Detours:
             # finds a sliver the coarse look stepped over, the search runs again at full fineness
             found = None
             for share in (1.0, None):
-                self._share = share
-                path = self._search(qa, qb)
+                path = self._search(qa, qb, share)
                 if path is None:
                     break
-                path = self._thinned(path)
-                self._share = None
+                path = self._thinned(path, share)
                 if self._clear(path[:-1], path[1:]).all():
                     found = path
                     break
@@ -313,10 +314,12 @@ class Detours:
         tip, gap, _ = self.obstacles.margins(self.chain, q)
         return (tip >= c.nozzle_clearance_m) & (gap >= c.link_clearance_m)
 
-    def _clear(self, a: F64, b: F64) -> NDArray[np.bool_]:
-        return leg_clearance(self.obstacles, self.chain, a, b, self._share)[0] >= self.limit
+    def _clear(self, a: F64, b: F64, share: float | None = None) -> NDArray[np.bool_]:
+        """Whether each leg a[k] → b[k] is clear, looked at at ``share`` of the link clearance of
+        travel between postures (None: the check's own ``sweep_step_share``)."""
+        return leg_clearance(self.obstacles, self.chain, a, b, share)[0] >= self.limit
 
-    def _search(self, qa: F64, qb: F64) -> F64 | None:
+    def _search(self, qa: F64, qb: F64, share: float | None) -> F64 | None:
         ch = self.chain
         rng = np.random.default_rng(self.seed)
         lo, span = ch.lower, ch.range
@@ -336,7 +339,7 @@ class Detours:
                                                        / np.maximum(length, 1e-12))[:, None]
                 # the steps' end postures first (one look-up each), their legs only where those are clear
                 ok = self._posture_clear(new)
-                ok[ok] = self._clear(grow[src[ok]], new[ok])
+                ok[ok] = self._clear(grow[src[ok]], new[ok], share)
                 if not ok.any():
                     continue
                 new, src = new[ok], src[ok]
@@ -348,7 +351,7 @@ class Detours:
                 cand = np.flatnonzero(gap[np.arange(len(new)), to] < self.connect)
                 if cand.size == 0:
                     continue
-                joined = cand[self._clear(new[cand], other[to[cand]])]
+                joined = cand[self._clear(new[cand], other[to[cand]], share)]
                 if joined.size:
                     k = int(joined[0])
                     mine = self._branch(trees[side], parents[side], first + k)
@@ -365,11 +368,11 @@ class Detours:
             out.append(int(parents[out[-1]]))
         return nodes[out]
 
-    def _thinned(self, Q: F64) -> F64:
+    def _thinned(self, Q: F64, share: float | None) -> F64:
         keep, i = [0], 0
         while i < len(Q) - 1:
             later = np.arange(i + 2, len(Q))
-            ok = self._clear(np.tile(Q[i], (len(later), 1)), Q[later]) if later.size else later
+            ok = self._clear(np.tile(Q[i], (len(later), 1)), Q[later], share) if later.size else later
             i = int(later[ok][-1]) if later.size and ok.any() else i + 1
             keep.append(i)
         return Q[keep]

@@ -101,8 +101,7 @@ def approach_legs(chain: Chain, obstacles: Obstacles | None, q_from: F64, q_to: 
         return np.stack([q_from, q_to])
     via = Detours(chain, obstacles).find(q_from, q_to)
     if via is None:
-        what = sweep.what.split(" would sweep ", 1)[-1]
-        raise JobError(f"the move from the boom's posture now to {target} would sweep {what} "
+        raise JobError(f"the move from the boom's posture now to {target} would sweep {sweep.swept} "
                        f"({cloud}), and no clear way round was found; move the boom clear first")
     return via
 

@@ -14,6 +14,11 @@ from daemon.planning.timing import _forward, _segment_shares, pass_trajectory, t
 from daemon.planning.transit import Transit
 
 
+def _along_x(x: np.ndarray) -> np.ndarray:
+    """Nozzle positions on the x axis at x (N,) m."""
+    return np.column_stack([x, np.zeros_like(x), np.zeros_like(x)])
+
+
 def test_min_plus_closed_form_equals_the_recursion() -> None:
     rng = np.random.default_rng(4)
     for _ in range(20):
@@ -29,7 +34,7 @@ def test_min_plus_closed_form_equals_the_recursion() -> None:
 
 def test_free_joints_give_the_asked_speed_between_rest_at_the_ends(cfg: Config) -> None:
     x = np.arange(0.0, 10.0, 0.1)
-    pos = np.column_stack([x, np.zeros_like(x), np.zeros_like(x)])
+    pos = _along_x(x)
     q = np.zeros((len(x), 8))
     tm = time_path(pos, q, np.full(len(x), 0.3), np.ones(8), np.ones(8), cfg.spray.timing)
     assert tm.speed[0] == 0.0 and tm.speed[-1] == 0.0
@@ -49,7 +54,7 @@ def test_joint_limits_are_kept_and_the_nozzle_slows_only_where_needed(cfg: Confi
     the nozzle never exceeds the ask."""
     tc = cfg.spray.timing
     s = np.arange(0.0, 6.0, 0.1)
-    pos = np.column_stack([s, np.zeros_like(s), np.zeros_like(s)])
+    pos = _along_x(s)
     q = np.zeros((len(s), 8))
     q[:, 0] = gain * s / 10.0 + wiggle * np.sin(4.0 * s)
     vmax, amax = np.full(8, 0.3), np.full(8, 0.6)
@@ -68,7 +73,7 @@ def test_holes_are_timed_by_the_joints_running_straight_across_them(cfg: Config)
     the hole, where the joints hold still, the nozzle keeps the asked speed."""
     tc = cfg.spray.timing
     x = np.arange(0.0, 4.0, 0.1)
-    pos = np.column_stack([x, np.zeros_like(x), np.zeros_like(x)])
+    pos = _along_x(x)
     q = np.zeros((len(x), 8))
     q[15:, 0] = 3.0
     q[10:15] = np.nan
@@ -91,7 +96,7 @@ def test_a_transit_stops_the_nozzle_and_runs_straight_legs_through_its_via(cfg: 
     each leg along the straight line between its postures, at rest at the via."""
     tc = cfg.spray.timing
     x = np.arange(0.0, 3.0, 0.1)
-    pos = np.column_stack([x, np.zeros_like(x), np.zeros_like(x)])
+    pos = _along_x(x)
     q = np.zeros((len(x), 8))
     q[12:, 0] = 1.0
     q[10:12] = np.nan

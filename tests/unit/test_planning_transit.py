@@ -213,5 +213,5 @@ def test_no_detour_starts_from_a_posture_inside_the_clearance(chain: Chain, shor
     det = Detours(chain, obst)
     calls: list[int] = []
     original = det._search
-    det._search = lambda qa, qb: calls.append(1) or original(qa, qb)  # type: ignore[method-assign]
+    det._search = lambda qa, qb, share: calls.append(1) or original(qa, qb, share)  # type: ignore[method-assign]
     assert det.find(0.5 * (a + b), b) is None and calls == []
