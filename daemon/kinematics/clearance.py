@@ -18,13 +18,13 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.ndimage import maximum_filter
 from scipy.spatial import cKDTree
 
 from daemon.kinematics.chain import F64, REVOLUTE, Chain
 
-_CELL_M = 0.15  # cell of the occupancy grid that answers "no rock within the bound"
-_PARALLEL_QUERIES = 1000  # more candidate queries than this go on two threads
+_CELL_M = 0.1  # cell of the occupancy grid that answers "no rock within the bound"
+_PARALLEL_QUERIES = 4000  # more candidate queries than this go on two threads (fewer: starting the
+# threads costs more than the second core gains, measured at 1000–2000 candidates)
 _GRID_PAD_M = 1.5  # the grid reaches at least this far beyond the rock
 _LEAF = 32  # k-d tree leaf size: a bounded query that finds nothing within its bound (most that pass
 # the grid screen) visits fewer nodes in larger leaves (16k queries: 0.14 s at 16, 0.10 s at 32)
@@ -38,10 +38,28 @@ def _screen() -> Callable[..., NDArray[np.int64]]:
     return near_points
 
 
+def _dilate() -> Callable[..., NDArray[np.bool_]]:
+    """The compiled ball dilation (clearance_jit.py), imported on first use."""
+    from daemon.kinematics.clearance_jit import dilate_ball
+
+    return dilate_ball
+
+
+def _ball_reach(bound: float) -> NDArray[np.int64]:
+    """For cell offsets |dx|, |dy| (the table's indices): the largest |dz| at which a cell can
+    hold a point within ``bound`` of a point in the centre cell, −1 where none can. Two cells
+    whose indices differ by d along an axis are at least (|d| − 1) cells apart along it."""
+    r = int(np.floor(bound / _CELL_M)) + 1
+    gap = np.maximum(np.arange(r + 1) - 1, 0) ** 2
+    room = (bound / _CELL_M) ** 2 * (1.0 + 1e-9) - (gap[:, None] + gap[None, :])
+    return np.where(room >= 0.0, 1 + np.floor(np.sqrt(np.maximum(room, 0.0))), -1).astype(np.int64)
+
+
 def warm_kernels(chain: Chain) -> None:
     """Load the compiled screen and link samples now (see IKSolver.warm)."""
     _screen()(np.zeros((1, 3)), np.zeros(3), 1.0, np.zeros(3, dtype=np.int64),
               np.zeros(3, dtype=np.int64), np.zeros(1, dtype=bool))
+    _dilate()(np.full((1, 3), 2, dtype=np.int64), np.full(3, 5, dtype=np.int64), _ball_reach(_CELL_M))
     one = np.zeros((1, 3))
     Clearance(chain, RockCloud(one, np.array([[0.0, 0.0, 1.0]]), 0.1, 0.5), 0.1)._samples(chain.mid[None])
 
@@ -53,18 +71,20 @@ class RockCloud:
     Most queries (the boom inside the tunnel, metres from the rock) have no rock point within the
     bound, and a KD-tree still walks deep into a tunnel-shaped shell to find that out (8–14 µs a
     query beyond half a metre, against 2 µs near the rock). A coarse grid of the cells that hold
-    rock answers those first: a point within the bound of a rock point is, along every axis, less
-    than bound + one cell from it, so its cell is at most ⌊bound / cell⌋ + 1 cells from that
-    point's cell along each axis. The occupied cells dilated by that many cells (a box maximum
-    filter, separable: 20 ms for a tunnel section where a Euclidean distance transform took 110 ms
-    and held the interpreter while the geometry was being planned beside it; 8 % more cells
-    pass) mark every cell a query must look further from; the others are beyond the bound,
-    exactly. ``grid``: the occupancy grid (origin, occupied cells) of a cloud these points are a
-    subset of (a superset's cells screen a subset as well), instead of computing one.
+    rock answers those first: two cells whose indices differ by d along an axis are at least
+    |d| − 1 cells apart along it, so a point can lie within the bound of a rock point only in a
+    cell whose gap to that point's cell, √Σ(|d| − 1)², is within the bound. The occupied cells
+    dilated by that ball (compiled, column by column) mark every cell a query must look further
+    from; the others are beyond the bound, exactly. (The box of cells within reach along each
+    axis, a separable maximum filter, is cheaper to build but passes the box's corners: on a
+    one-scan plan's 1.07 M queries of the IK's goal, 250 k went to the tree with 0.15 m cells
+    and a box, 165 k with 0.1 m cells and the ball, of which 124 k have rock within the bound.)
+    ``grid``: the occupancy grid (origin, shape, occupied cells, padding) of a cloud these points
+    are a subset of (a superset's cells screen a subset as well), instead of computing one.
     """
 
     def __init__(self, points: ArrayLike, normals: ArrayLike, voxel_m: float, bound_m: float,
-                 grid: tuple[F64, NDArray[np.uint8]] | None = None):
+                 grid: tuple[F64, NDArray[np.int64], NDArray[np.int64], int] | None = None):
         pts = np.asarray(points, dtype=float)
         nrm = np.asarray(normals, dtype=float)
         if pts.ndim != 2 or pts.shape[1:] != (3,) or nrm.shape != pts.shape or len(pts) == 0:
@@ -84,20 +104,21 @@ class RockCloud:
         # the sliding-midpoint rule builds in half the time of a median split, queries as fast
         self.tree = cKDTree(self.points, leafsize=_LEAF, balanced_tree=False)
         self.bound = float(bound_m)
-        reach = int(np.floor(self.bound / _CELL_M)) + 1  # cells, along each axis
-        if grid is None:
+        reach = _ball_reach(self.bound)
+        if grid is None or grid[3] <= len(reach):
             # padding beyond the reach keeps the grid's border cells never near; a point outside
             # the grid is clipped into it, which only brings it nearer every rock point, so the
             # screen stays exact for any bound
-            pad = max(int(np.ceil(_GRID_PAD_M / _CELL_M)), reach) + 1
+            pad = max(int(np.ceil(_GRID_PAD_M / _CELL_M)), len(reach)) + 1
             origin = self.points.min(axis=0) - pad * _CELL_M
             cells = np.floor((self.points - origin) / _CELL_M).astype(np.int64)
-            occupied = np.zeros(cells.max(axis=0) + pad + 1, dtype=np.uint8)
-            occupied[cells[:, 0], cells[:, 1], cells[:, 2]] = 1
-            grid = origin, occupied
+            shape = cells.max(axis=0) + pad + 1
+            _, first = np.unique((cells[:, 0] * shape[1] + cells[:, 1]) * shape[2] + cells[:, 2],
+                                 return_index=True)
+            grid = origin, shape, cells[first], pad
         self.grid = grid
         self.origin = np.ascontiguousarray(grid[0], dtype=float)
-        self.near = maximum_filter(grid[1], size=2 * reach + 1, mode="constant", cval=0).view(bool)
+        self.near = _dilate()(grid[2], grid[1], reach)
         self._near_flat = self.near.ravel()
         self._strides = np.array([self.near.shape[1] * self.near.shape[2], self.near.shape[2], 1],
                                  dtype=np.int64)

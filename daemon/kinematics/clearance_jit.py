@@ -37,3 +37,20 @@ def near_points(x: F64, origin: F64, inv_cell: float, last: NDArray[np.int64],
             out[m] = k
             m += 1
     return out[:m]
+
+
+@numba.njit(cache=True, nogil=True)
+def dilate_ball(cells: NDArray[np.int64], shape: NDArray[np.int64], reach: NDArray[np.int64]) -> NDArray[np.bool_]:
+    """The cells (a grid of ``shape``) within reach of an occupied cell ``cells`` (K, 3): cell
+    c + (dx, dy, dz) for |dz| ≤ reach[|dx|, |dy|] (−1: none), a ball's columns; the grid's border
+    is never reached (the caller pads it)."""
+    near = np.zeros((shape[0], shape[1], shape[2]), dtype=np.bool_)
+    r = reach.shape[0] - 1
+    for k in range(cells.shape[0]):
+        x, y, z = cells[k, 0], cells[k, 1], cells[k, 2]
+        for dx in range(-r, r + 1):
+            for dy in range(-r, r + 1):
+                h = reach[abs(dx), abs(dy)]
+                if h >= 0:
+                    near[x + dx, y + dy, z - h:z + h + 1] = True
+    return near

@@ -90,7 +90,8 @@ class Obstacles:
         self.rock = RockCloud(cloud, normals, voxel_m, self.bound)
         self._goal: tuple[Chain, Clearance] | None = None
         self._links: LinkSampler | None = None
-        self._memo: dict[bytes, tuple[float, float, int]] = {}
+        self._memo: dict[bytes, int] = {}  # a posture's row in _known
+        self._known = np.zeros((0, 3))  # nozzle distance, link gap, link of the postures looked up
         self._memo_chain: Chain | None = None
 
     def goal(self, chain: Chain) -> Clearance:
@@ -111,15 +112,18 @@ class Obstacles:
         q = np.ascontiguousarray(q, dtype=float)
         if self._memo_chain is not chain:
             self._memo, self._memo_chain = {}, chain
+            self._known = np.zeros((0, 3))
+        memo = self._memo
         keys = [row.tobytes() for row in q]
-        new = [i for i, k in enumerate(keys) if k not in self._memo]
+        new = [i for i, k in enumerate(keys) if k not in memo]
         if new:
             rows = np.array(new)
-            for i, m in zip(rows, zip(*self._look_up(chain, q[rows]), strict=True), strict=True):
-                self._memo[keys[i]] = m
-        got = [self._memo[k] for k in keys]
-        return (np.array([g[0] for g in got], dtype=float), np.array([g[1] for g in got], dtype=float),
-                np.array([g[2] for g in got], dtype=np.int64))
+            first = len(self._known)
+            self._known = np.vstack([self._known, np.column_stack(self._look_up(chain, q[rows]))])
+            for n, i in enumerate(new):
+                memo.setdefault(keys[i], first + n)  # a row asked twice in one call: its first look-up
+        got = self._known[np.fromiter((memo[k] for k in keys), dtype=np.int64, count=len(keys))]
+        return got[:, 0].copy(), got[:, 1].copy(), got[:, 2].astype(np.int64)
 
     def _look_up(self, chain: Chain, q: F64) -> tuple[F64, F64, NDArray[np.int64]]:
         n = len(q)

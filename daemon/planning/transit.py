@@ -104,6 +104,10 @@ def _sweep_postures(chain: Chain, at: Callable[[NDArray[np.int64], F64], F64], m
     return which, f
 
 
+_COARSE_SHARE = 2.0  # the detour search's first look: link travel between postures, in link
+# clearances (its path is then looked at as finely as every transit; on the benchmark's plans 2.0 found
+# the same detours as 1.0 in 0.17 s of searching against 0.22–0.30 s, 3.0 had to search again finely)
+
 _ORIGINS: dict[int, tuple[Chain, LinkSampler]] = {}
 
 
@@ -294,11 +298,12 @@ class Detours:
         if key not in self._found and not self._posture_clear(np.stack([qa, qb])).all():
             self._found[key] = None  # an end itself is within the clearance: no leg from it is clear
         if key not in self._found:
-            # first with every leg looked at a whole link clearance of travel apart (half the
-            # postures), the path found then looked at as finely as every transit; where that
-            # finds a sliver the coarse look stepped over, the search runs again at full fineness
+            # first with every leg looked at _COARSE_SHARE link clearances of travel apart (a
+            # quarter of the postures), the path found then looked at as finely as every transit;
+            # where that finds a sliver the coarse look stepped over, the search runs again at
+            # full fineness
             found = None
-            for share in (1.0, None):
+            for share in (_COARSE_SHARE, None):
                 path = self._search(qa, qb, share)
                 if path is None:
                     break
