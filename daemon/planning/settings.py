@@ -155,6 +155,10 @@ class TrajectoryConfig(StrictModel):
                                     "the rock (or behind it) than this")
     link_sample_m: float = Field(0.25, gt=0.01, le=2.0, description="links are checked at points "
                                  "this far apart between D-H frame origins")
+    link_piece_m: float = Field(0.05, gt=0.001, le=2.0, description="where a link passes within "
+                                "1.5 link_clearance_m (and half a sample spacing) of the cloud, "
+                                "it is also looked at between its samples, at points "
+                                "this far apart")
     sweep_step_share: float = Field(0.5, gt=0.0, le=1.0, description="a move is looked at at "
                                     "postures so close that no link point moves more than this "
                                     "share of link_clearance_m between two")

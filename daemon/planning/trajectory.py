@@ -82,7 +82,8 @@ def link_gap(name: str, gap: float, verb: str = "") -> str:
 
 class Obstacles:
     """The cleaned cloud as obstacles: a KD-tree of it (voxel-thinned to ``voxel_m``) with inward
-    normals, and the clearance of the nozzle and of points sampled along the boom's links."""
+    normals, and the clearance of the nozzle and of points sampled along the boom's links (and,
+    where a link passes near the cloud, between its samples)."""
 
     def __init__(self, cloud: F64, normals: F64, cfg: TrajectoryConfig, voxel_m: float = 0.05):
         self.cfg = cfg
@@ -128,17 +129,66 @@ class Obstacles:
     def _look_up(self, chain: Chain, q: F64) -> tuple[F64, F64, NDArray[np.int64]]:
         n = len(q)
         sampler = self._sampler(chain)
-        pts = sampler(q)  # (S, N, 3): the link samples, the nozzle tip (a link's end too) last
-        flat = np.transpose(pts, (1, 0, 2)).reshape(-1, 3)
-        d, idx = self.rock.nearest(flat)
-        near = np.isfinite(d)
-        signed = np.full(len(flat), np.inf)
-        signed[near] = self.rock.offsets(flat[near], idx[near])
-        behind = near & (signed < 0) & (-signed >= 0.7 * d)
-        gap = np.minimum(np.where(behind, -d, d), self.bound).reshape(n, -1)
+        pts = np.transpose(sampler(q), (1, 0, 2))  # (N, S, 3): the link samples, the nozzle tip last
+        S = pts.shape[1]
+        d, gap = self._gaps(pts.reshape(-1, 3))
+        d, gap = d.reshape(n, S), gap.reshape(n, S)
         worst = np.argmin(gap, axis=1)
-        d_tip = d.reshape(n, -1)[:, -1]
-        return np.minimum(d_tip, self.bound), gap[np.arange(n), worst], sampler.seg[worst]
+        low = gap[np.arange(n), worst]
+        piece, piece_gap = self._between(pts, d, low)
+        lower = piece_gap < low
+        low = np.where(lower, piece_gap, low)
+        # a piece lies on the segment of the sample it ends at
+        worst = np.where(lower, piece + 1, worst)
+        return np.minimum(d[:, -1], self.bound), low, sampler.seg[worst]
+
+    def _gaps(self, x: F64) -> tuple[F64, F64]:
+        """Points x (K, 3): the distance to the cloud (inf beyond the bound) and the signed gap
+        (−distance where the point lies behind its nearest cloud point: mostly against that
+        point's inward normal), capped at the bound."""
+        d, idx = self.rock.nearest(x)
+        near = np.isfinite(d)
+        signed = np.full(len(x), np.inf)
+        signed[near] = self.rock.offsets(x[near], idx[near])
+        behind = near & (signed < 0) & (-signed >= 0.7 * d)
+        return d, np.minimum(np.where(behind, -d, d), self.bound)
+
+    def _between(self, pts: F64, d: F64, low: F64) -> tuple[NDArray[np.int64], F64]:
+        """The links between their samples, where they pass near the cloud: for postures' samples
+        pts (N, S, 3) at distances d (N, S), each posture's smallest gap on the pieces between
+        consecutive samples (inf where none was looked at) and that piece (its first sample).
+
+        A point of a piece of length ℓ is within ℓ/2 of an end, so it keeps at least the nearer
+        end's distance less ℓ/2 from every cloud point: a piece whose ends are both farther than
+        1.5 link clearances plus ℓ/2 stays clear of anything a check compares (the link
+        clearance, with a posture sampling's slack: at most 1.42 of it), and is not looked at;
+        nor is one that could not come nearer than the posture's smallest gap so far, ``low``.
+        The others are looked
+        up at points at most ``link_piece_m`` apart along them, like samples: a thin object (a
+        cable, a bolt) across a link between two samples, at L from it, is then at most
+        √(L² + (link_piece_m / 2)²) from a point looked at (0.103 m for L = 0.1 m at 0.05 m)."""
+        n = len(pts)
+        a, b = pts[:, :-1], pts[:, 1:]
+        ell = np.linalg.norm(b - a, axis=2)
+        end = np.minimum(d[:, :-1], d[:, 1:])
+        step = self.cfg.link_piece_m
+        rows, cols = np.nonzero((ell > step) & (end < 1.5 * self.cfg.link_clearance_m + 0.5 * ell)
+                                & (end - 0.5 * ell < low[:, None]))
+        out = np.full(n, np.inf)
+        which = np.zeros(n, dtype=np.int64)
+        if rows.size == 0:
+            return which, out
+        m = np.ceil(ell[rows, cols] / step).astype(np.int64)  # pieces of each; m − 1 points inside
+        piece = np.repeat(np.arange(len(rows)), m - 1)
+        k = np.arange(len(piece)) - np.repeat(np.cumsum(m - 1) - (m - 1), m - 1) + 1
+        f = (k / m[piece])[:, None]
+        pa, pb = a[rows, cols][piece], b[rows, cols][piece]
+        _, g = self._gaps(pa + f * (pb - pa))
+        order = np.lexsort((g, rows[piece]))
+        first = order[np.searchsorted(rows[piece][order], np.unique(rows))]
+        out[rows[piece][first]] = g[first]
+        which[rows[piece][first]] = cols[piece][first]
+        return which, out
 
     def _sampler(self, chain: Chain) -> LinkSampler:
         """The points looked at along ``chain``'s links (``link_sample_m`` apart at most), the same
