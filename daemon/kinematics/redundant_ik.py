@@ -20,7 +20,6 @@ from __future__ import annotations
 import itertools
 import os
 import threading
-from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -45,21 +44,32 @@ _WORKERS = max(1, min(4, os.cpu_count() or 1))
 
 @dataclass(frozen=True)
 class RedundantResult:
-    """Per target: q (N, n), converged (N,), pos_err (N,) m, ang_err (N,) rad, iterations (N,),
-    reason (N,) text or None where converged; ``condition`` (N,) on first access (most callers
-    never ask, and it costs more than a least-motion solve)."""
+    """Per target: q (N, n), converged (N,), pos_err (N,) m, ang_err (N,) rad, iterations (N,);
+    on first access ``condition`` (N,) and ``reason`` (N,, text or None where converged): most
+    callers never ask (a failed seed that another seed replaces), and the conditioning behind
+    them costs more than a least-motion solve."""
 
     q: F64
     converged: NDArray[np.bool_]
     pos_err: F64
     ang_err: F64
     iterations: NDArray[np.int64]
-    reason: list[str | None]
-    conditioning: Callable[[F64], F64] = field(repr=False, compare=False)
+    targets: F64 = field(repr=False, compare=False)
+    solver: RedundantIK = field(repr=False, compare=False)
 
     @cached_property
     def condition(self) -> F64:
-        return np.atleast_1d(self.conditioning(self.q))
+        return np.atleast_1d(self.solver.conditioning(self.q))
+
+    @cached_property
+    def reason(self) -> list[str | None]:
+        reason: list[str | None] = [None] * len(self.q)
+        bad = np.flatnonzero(~self.converged)
+        if bad.size:
+            cond = np.atleast_1d(self.solver.conditioning(self.q[bad]))
+            for i, ci in zip(bad, cond, strict=True):
+                reason[i] = self.solver.why(self.q[i], self.targets[i], self.pos_err[i], self.ang_err[i], ci)
+        return reason
 
 
 def _split(n: int) -> list[tuple[int, int]]:
@@ -312,6 +322,7 @@ class RedundantIK:
         window = np.full(n, np.inf)
         best = np.full(n, -np.inf)
         since = np.zeros(n, dtype=np.int64)
+        perr, aerr, fresh = np.empty(n), np.empty(n), np.zeros(n, dtype=bool)
         end = min(cfg.clearance_iterations, cfg.max_iterations)
         goal = np.array([clearance.margin, clearance.bound, cfg.weight_clearance, end, _CLEAR_PATIENCE,
                          _PLANE_MOVE * clearance.margin], dtype=float)
@@ -327,31 +338,26 @@ class RedundantIK:
                 break
             r_a, f_a, n_a = clearance.planes(q[act])
             ref[act], foot[act], nrm[act] = (a.transpose(1, 0, 2) for a in (r_a, f_a, n_a))
-            rj.iterate(P, X, seed_c, q, done, iters, window, best, since, end, foot, nrm, ref, goal,
-                       seg, frac, jl, links, par, jt, c, ci)
+            rj.iterate(P, X, seed_c, q, done, iters, window, best, since, perr, aerr, fresh, end, foot,
+                       nrm, ref, goal, seg, frac, jl, links, par, jt, c, ci)
         none3 = np.zeros((n, 0, 3))
-        rj.iterate(P, X, seed_c, q, done, iters, window, best, since, cfg.max_iterations, none3,
-                   none3, none3, np.zeros(0), np.zeros(0, dtype=np.int64), np.zeros(0), jl, links, par,
-                   jt, c, ci)
-        perr, aerr = rj.finish(P, X, q, links, par, jt, c)
+        rj.iterate(P, X, seed_c, q, done, iters, window, best, since, perr, aerr, fresh,
+                   cfg.max_iterations, none3, none3, none3, np.zeros(0), np.zeros(0, dtype=np.int64),
+                   np.zeros(0), jl, links, par, jt, c, ci)
+        rj.finish(P, X, q, links, par, c, perr, aerr, fresh)
         return self._result(q, pt, perr, aerr, iters)
 
     def _result(self, q: F64, pt: F64, perr: F64, aerr: F64, iters: NDArray[np.int64]) -> RedundantResult:
         c = self.cfg
         converged = (perr < c.position_tol_m * 10) & (aerr < c.angle_tol_rad * 10)
-        reason: list[str | None] = [None] * len(q)
-        bad = np.flatnonzero(~converged)
-        if bad.size:
-            cond = np.atleast_1d(self.conditioning(q[bad]))
-            for i, ci in zip(bad, cond, strict=True):
-                reason[i] = self._why(q[i], pt[i], perr[i], aerr[i], ci)
-        return RedundantResult(q, converged, perr, aerr, iters, reason, self.conditioning)
+        return RedundantResult(q, converged, perr, aerr, iters, pt, self)
 
     def conditioning(self, q: F64) -> F64:
         """Chain.conditioning with this solver's rotation scale."""
         return self.chain.conditioning(q, self.cfg.rotation_scale_m)
 
-    def _why(self, q: F64, target: F64, perr: float, aerr: float, cond: float) -> str:
+    def why(self, q: F64, target: F64, perr: float, aerr: float, cond: float) -> str:
+        """Why posture q (n,) misses ``target`` (3,) by perr m and aerr rad, at conditioning cond."""
         ch = self.chain
         far = ch.beyond_reach(target)
         if far:

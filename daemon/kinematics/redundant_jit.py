@@ -68,12 +68,12 @@ def constants(ik: RedundantIK) -> tuple[I64, F64, F64, F64, I64]:
 
 
 @numba.njit(cache=True)
-def _task(q: F64, pt: F64, xt: F64, links: I64, par: F64, jt: F64, rot: float, Ju: F64, e: F64,
-          Z: F64, Og: F64, R: F64, t: F64, Ol: F64) -> tuple[float, float]:
-    """Task Jacobian in range units into Ju (5, n) and the error into e (5,); returns the
-    position and angle errors. Z, Og (n, 3): joint axes and origins; Ol (L+1, 3): the origin of
-    every D-H frame (base first, the tip last); R (3, 3) columns, t (3,)."""
-    n = q.shape[0]
+def _pose_error(q: F64, pt: F64, xt: F64, links: I64, par: F64, rot: float, e: F64, Z: F64,
+                Og: F64, R: F64, t: F64, Ol: F64) -> tuple[float, float]:
+    """The walk along the chain and the task error into e (5,); returns the position and angle
+    errors. Z, Og (n, 3): joint axes and origins; Ol (L+1, 3): the origin of every D-H frame
+    (base first, the tip last); R (3, 3) columns, t (3,): the nozzle frame (what
+    :func:`_jacobian` needs after it)."""
     R[:, :] = 0.0
     R[0, 0] = R[1, 1] = R[2, 2] = 1.0
     t[:] = 0.0
@@ -88,21 +88,6 @@ def _task(q: F64, pt: F64, xt: F64, links: I64, par: F64, jt: F64, rot: float, J
         link_step(R, t, links[i, 0], q[joint] if joint >= 0 else 0.0, par, i)
     for m in range(3):
         Ol[links.shape[0], m] = t[m]
-    for j in range(n):
-        z0, z1, z2 = Z[j, 0], Z[j, 1], Z[j, 2]
-        if jt[J_REV, j] > 0:
-            r0, r1, r2 = t[0] - Og[j, 0], t[1] - Og[j, 1], t[2] - Og[j, 2]
-            v0, v1, v2 = z1 * r2 - z2 * r1, z2 * r0 - z0 * r2, z0 * r1 - z1 * r0
-            w0, w1, w2 = z0, z1, z2
-        else:
-            v0, v1, v2 = z0, z1, z2
-            w0, w1, w2 = 0.0, 0.0, 0.0
-        s = jt[J_SCALE, j]
-        Ju[0, j] = v0 * s
-        Ju[1, j] = v1 * s
-        Ju[2, j] = v2 * s
-        Ju[3, j] = rot * (R[2, 0] * w0 + R[2, 1] * w1 + R[2, 2] * w2) * s
-        Ju[4, j] = -rot * (R[1, 0] * w0 + R[1, 1] * w1 + R[1, 2] * w2) * s
     e[0], e[1], e[2] = pt[0] - t[0], pt[1] - t[1], pt[2] - t[2]
     x0, x1, x2 = R[0, 0], R[0, 1], R[0, 2]
     cx0, cx1, cx2 = x1 * xt[2] - x2 * xt[1], x2 * xt[0] - x0 * xt[2], x0 * xt[1] - x1 * xt[0]
@@ -117,6 +102,27 @@ def _task(q: F64, pt: F64, xt: F64, links: I64, par: F64, jt: F64, rot: float, J
     e[3] = rot * (g0 * R[1, 0] + g1 * R[1, 1] + g2 * R[1, 2])
     e[4] = rot * (g0 * R[2, 0] + g1 * R[2, 1] + g2 * R[2, 2])
     return math.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2), ang
+
+
+@numba.njit(cache=True)
+def _jacobian(jt: F64, rot: float, Z: F64, Og: F64, R: F64, t: F64, Ju: F64) -> None:
+    """Task Jacobian in range units into Ju (5, n) at the posture :func:`_pose_error` walked
+    (a target found met needs no Jacobian: its last iteration only looks)."""
+    for j in range(Ju.shape[1]):
+        z0, z1, z2 = Z[j, 0], Z[j, 1], Z[j, 2]
+        if jt[J_REV, j] > 0:
+            r0, r1, r2 = t[0] - Og[j, 0], t[1] - Og[j, 1], t[2] - Og[j, 2]
+            v0, v1, v2 = z1 * r2 - z2 * r1, z2 * r0 - z0 * r2, z0 * r1 - z1 * r0
+            w0, w1, w2 = z0, z1, z2
+        else:
+            v0, v1, v2 = z0, z1, z2
+            w0, w1, w2 = 0.0, 0.0, 0.0
+        s = jt[J_SCALE, j]
+        Ju[0, j] = v0 * s
+        Ju[1, j] = v1 * s
+        Ju[2, j] = v2 * s
+        Ju[3, j] = rot * (R[2, 0] * w0 + R[2, 1] * w1 + R[2, 2] * w2) * s
+        Ju[4, j] = -rot * (R[1, 0] * w0 + R[1, 1] * w1 + R[1, 2] * w2) * s
 
 
 @numba.njit(cache=True)
@@ -214,12 +220,13 @@ def _clear_gradient(Z: F64, Og: F64, Ol: F64, jl: I64, jt: F64, seg: I64, frac: 
 
 @numba.njit(cache=True)
 def iterate(P: F64, X: F64, seed: F64, q: F64, done: B1, iters: I64, window_err: F64,
-            best_gap: F64, since_best: I64, it1: int, foot: F64, nrm: F64, ref: F64,
-            clear: F64, seg: I64, frac: F64, jl: I64, links: I64, par: F64, jt: F64, c: F64,
-            ci: I64) -> None:
+            best_gap: F64, since_best: I64, perr_o: F64, aerr_o: F64, fresh: B1, it1: int,
+            foot: F64, nrm: F64, ref: F64, clear: F64, seg: I64, frac: F64, jl: I64, links: I64,
+            par: F64, jt: F64, c: F64, ci: I64) -> None:
     """RedundantIK.solve's iterations for every target not done, each from its own ``iters``
     up to it1 − 1, in place on the state (q (N, n), done, iters, window_err, the clearance goal's
-    best_gap and since_best (N,)); seed (N, n) clipped. With ``clear`` = (margin, bound, weight,
+    best_gap and since_best (N,); perr_o, aerr_o (N,) the errors last measured, ``fresh`` where
+    they are those of q as it is, for :func:`finish`); seed (N, n) clipped. With ``clear`` = (margin, bound, weight,
     last iteration, patience, move) and each target's samples' planes foot, nrm (N, S, 3) found
     for the samples at ref (N, S, 3), the clearance goal takes part as in the numpy solver, and a
     target stops early (after at least one iteration) once a sample has moved more than
@@ -242,7 +249,8 @@ def iterate(P: F64, X: F64, seed: F64, q: F64, done: B1, iters: I64, window_err:
         for it in range(start, it1):
             if done[k]:
                 break
-            perr, aerr = _task(qk, P[k], X[k], links, par, jt, rot, Ju, e, Z, Og, R, t, Ol)
+            perr, aerr = _pose_error(qk, P[k], X[k], links, par, rot, e, Z, Og, R, t, Ol)
+            perr_o[k], aerr_o[k], fresh[k] = perr, aerr, True
             met = perr < c[C_PTOL] and aerr < c[C_ATOL]
             shaping = it < ci[I_NULL_IT] and c[C_GAIN] > 0
             if shaping:
@@ -259,7 +267,11 @@ def iterate(P: F64, X: F64, seed: F64, q: F64, done: B1, iters: I64, window_err:
                 shaping = shaping or gap < clear[0]
                 for j in range(n):
                     grad[j] += clear[2] * gc[j] * jt[J_SCALE, j]
-            fin = met and not shaping
+            if met and not shaping:  # met: the posture stays as it is
+                iters[k] = it + 1
+                done[k] = True
+                break
+            _jacobian(jt, rot, Z, Og, R, t, Ju)
             err = math.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2 + e[3] ** 2 + e[4] ** 2)
             stalled = False
             if it > 0 and it % _STALL_WINDOW == 0:
@@ -316,28 +328,29 @@ def iterate(P: F64, X: F64, seed: F64, q: F64, done: B1, iters: I64, window_err:
             for j in range(n):
                 scale = max(scale, abs(du[j]) / jt[J_STEP, j])
             scale = max(scale, 1.0)
-            if not fin:
-                for j in range(n):
-                    qk[j] = min(max(qk[j] + du[j] / scale * jt[J_SCALE, j], jt[J_LO, j]), jt[J_HI, j])
+            for j in range(n):
+                qk[j] = min(max(qk[j] + du[j] / scale * jt[J_SCALE, j], jt[J_LO, j]), jt[J_HI, j])
+            fresh[k] = False
             iters[k] = it + 1
-            if fin or stalled:
+            if stalled:
                 done[k] = True
 
 
 @numba.njit(cache=True)
-def finish(P: F64, X: F64, q: F64, links: I64, par: F64, jt: F64, c: F64) -> tuple[F64, F64]:
-    """Position and angle errors (N,) of the postures q (N, n). (The conditioning is left to
-    Chain.conditioning, where it is asked for: an eigen-decomposition per target cost more than
-    the iterations of a least-motion batch.)"""
+def finish(P: F64, X: F64, q: F64, links: I64, par: F64, c: F64, perr: F64, aerr: F64,
+           fresh: B1) -> None:
+    """Position and angle errors (N,) of the postures q (N, n) into perr, aerr, measured where
+    not ``fresh`` (a target that stopped met was measured at its last iteration). (The
+    conditioning is left to Chain.conditioning, where it is asked for: an eigen-decomposition
+    per target cost more than the iterations of a least-motion batch.)"""
     N, n = q.shape
-    perr, aerr = np.empty(N), np.empty(N)
-    Ju, e = np.empty((5, n)), np.empty(5)
+    e = np.empty(5)
     Z, Og = np.empty((n, 3)), np.empty((n, 3))
     Ol = np.empty((links.shape[0] + 1, 3))
     R, t = np.empty((3, 3)), np.empty(3)
     for k in range(N):
-        perr[k], aerr[k] = _task(q[k], P[k], X[k], links, par, jt, c[C_ROT], Ju, e, Z, Og, R, t, Ol)
-    return perr, aerr
+        if not fresh[k]:
+            perr[k], aerr[k] = _pose_error(q[k], P[k], X[k], links, par, c[C_ROT], e, Z, Og, R, t, Ol)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -358,10 +371,12 @@ def solve_batch(P: F64, X: F64, seeds: F64, jl: I64, links: I64, par: F64, jt: F
     window = np.full(N, np.inf)
     best = np.full(N, -np.inf)
     since = np.zeros(N, dtype=np.int64)
+    perr, aerr, fresh = np.empty(N), np.empty(N), np.zeros(N, dtype=np.bool_)
     none3 = np.zeros((N, 0, 3))
-    iterate(P, X, seed, q, done, iters, window, best, since, ci[I_MAX_IT], none3, none3, none3,
-            np.zeros(0), np.zeros(0, dtype=np.int64), np.zeros(0), jl, links, par, jt, c, ci)
-    perr, aerr = finish(P, X, q, links, par, jt, c)
+    iterate(P, X, seed, q, done, iters, window, best, since, perr, aerr, fresh, ci[I_MAX_IT], none3,
+            none3, none3, np.zeros(0), np.zeros(0, dtype=np.int64), np.zeros(0), jl, links, par, jt,
+            c, ci)
+    finish(P, X, q, links, par, c, perr, aerr, fresh)
     return q, perr, aerr, iters
 
 
@@ -379,17 +394,18 @@ def solve_chain(P: F64, X: F64, start: F64, jl: I64, links: I64, par: F64, jt: F
     one_q, one_seed = np.empty((1, n)), np.empty((1, n))
     done, iters = np.zeros(1, dtype=np.bool_), np.zeros(1, dtype=np.int64)
     window, best, since = np.full(1, np.inf), np.full(1, -np.inf), np.zeros(1, dtype=np.int64)
+    perr, aerr, fresh = np.empty(1), np.empty(1), np.zeros(1, dtype=np.bool_)
     none3 = np.zeros((1, 0, 3))
     prev = start.copy()
     for k in range(N):
         for j in range(n):
             one_q[0, j] = min(max(prev[j], jt[J_LO, j]), jt[J_HI, j])
             one_seed[0, j] = one_q[0, j]
-        done[0], iters[0], window[0], best[0], since[0] = False, 0, np.inf, -np.inf, 0
-        iterate(P[k:k + 1], X[k:k + 1], one_seed, one_q, done, iters, window, best, since,
-                ci[I_MAX_IT], none3, none3, none3, np.zeros(0), np.zeros(0, dtype=np.int64),
-                np.zeros(0), jl, links, par, jt, c, ci)
-        perr, aerr = finish(P[k:k + 1], X[k:k + 1], one_q, links, par, jt, c)
+        done[0], iters[0], window[0], best[0], since[0], fresh[0] = False, 0, np.inf, -np.inf, 0, False
+        iterate(P[k:k + 1], X[k:k + 1], one_seed, one_q, done, iters, window, best, since, perr,
+                aerr, fresh, ci[I_MAX_IT], none3, none3, none3, np.zeros(0),
+                np.zeros(0, dtype=np.int64), np.zeros(0), jl, links, par, jt, c, ci)
+        finish(P[k:k + 1], X[k:k + 1], one_q, links, par, c, perr, aerr, fresh)
         if not (perr[0] < c[C_PTOL] * 10 and aerr[0] < c[C_ATOL] * 10):
             return out, k
         for j in range(n):

@@ -13,6 +13,8 @@ Unreachable targets come back with ``chosen = None`` and a reason; never a silen
 from __future__ import annotations
 
 import itertools
+import threading
+from collections import OrderedDict
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -25,7 +27,7 @@ from daemon.kinematics.chain import F64, Chain
 from daemon.kinematics.clearance import Clearance, warm_kernels
 from daemon.kinematics.fixed_ik import FixedJointIK, FixedSolutions, axis_poses
 from daemon.kinematics.geometry import unit, wrap_angle
-from daemon.kinematics.redundant_ik import RedundantIK
+from daemon.kinematics.redundant_ik import RedundantIK, RedundantResult
 from daemon.kinematics.selection import choose, nearest_equivalent
 from daemon.kinematics.settings import IKConfig
 
@@ -33,6 +35,7 @@ Mode = Literal["fixed", "redundant"]
 _RANDOM_SEEDS = 8
 _PATH_SEEDS = 4
 _WRIST_MARGIN = 0.05  # a path whose roll or tilt comes closer to a limit (fraction of range) tries the other branch
+_SEED_MEMO = 256  # targets whose closed-form seeds are remembered (a hole of a path is tried again and again)
 
 # Extra frozen settings of (swing, tele2), as fractions of their ranges from the lower limit, used
 # only to seed the redundant solver when the paper's frozen values cannot reach a target; tried in
@@ -74,8 +77,20 @@ class PathResult:
         return cond
 
 
+@dataclass
+class _Branches:
+    """One target's closed-form seeds so far: its poses over the roll samples and, per seeder
+    asked so far, the in-limit branches."""
+
+    poses: tuple[F64, int, int]
+    found: list[F64]
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+
 class IKSolver:
-    """Closed-form and redundant IK for one machine; immutable, reusable, thread-safe."""
+    """Closed-form and redundant IK for one machine; reusable, thread-safe. Its one state is a
+    memo of the closed-form seeds of the last ``_SEED_MEMO`` targets (they depend on the target
+    alone), which changes no answer."""
 
     def __init__(self, chain: Chain, cfg: IKConfig):
         self.chain = chain
@@ -99,6 +114,8 @@ class IKSolver:
             for fa, fb in _SEED_FREEZES:
                 vals = (chain.lower[ja] + fa * chain.range[ja], chain.lower[jb] + fb * chain.range[jb])
                 self._seeders.append(FixedJointIK(chain, dict(zip(names, vals, strict=True))))
+        self._branches: OrderedDict[bytes, _Branches] = OrderedDict()
+        self._branches_lock = threading.Lock()
 
     def warm(self) -> None:
         """Load the compiled IK kernels now (their first use in a process loads them from numba's
@@ -180,29 +197,59 @@ class IKSolver:
         if seed is not None:
             yield np.asarray(seed, dtype=float)
         ref = self.chain.mid if seed is None else np.asarray(seed, dtype=float)
-        poses = None
-        for seeder in self._seeders:
-            if poses is None:  # the same poses for every frozen setting
-                poses = axis_poses(p, d, self.rolls[::2])
-            sol = seeder.solve_axis_poses(*poses)
-            idx, moved = choose(self.chain, self.cfg.selection, sol.q[0], sol.in_limits[0], ref)
-            if idx is not None:
+        for k in range(len(self._seeders)):
+            cands = self._in_limit_branches(p, d, k)
+            if len(cands):
+                idx, moved = choose(self.chain, self.cfg.selection, cands, np.ones(len(cands), dtype=bool), ref)
+                assert idx is not None
                 yield moved[idx]
         yield self.chain.mid.copy()
         rng = np.random.default_rng(0)
         yield from rng.uniform(self.chain.lower, self.chain.upper, size=(_RANDOM_SEEDS, self.chain.n))
 
-    def _refine(self, p: F64, d: F64, seeds: Iterable[F64], R: F64 | None) -> IKResult:
+    def _in_limit_branches(self, p: F64, d: F64, k: int) -> F64:
+        """The in-limit closed-form branches (K, n) of seeder k (its frozen setting) for the
+        target p, d (1, 3) over every other roll sample; remembered per target, seeder by seeder
+        as they are asked for (a target the first seeder reaches costs one)."""
+        key = p.tobytes() + d.tobytes()
+        with self._branches_lock:
+            entry = self._branches.get(key)
+            if entry is not None:
+                self._branches.move_to_end(key)
+        if entry is None:
+            # the same poses for every frozen setting
+            entry = _Branches(axis_poses(p, d, self.rolls[::2]), [])
+            with self._branches_lock:
+                self._branches[key] = entry
+                while len(self._branches) > _SEED_MEMO:
+                    self._branches.popitem(last=False)
+        with entry.lock:
+            for seeder in self._seeders[len(entry.found):k + 1]:
+                sol = seeder.solve_axis_poses(*entry.poses)
+                entry.found.append(sol.q[0][sol.in_limits[0]])
+            return entry.found[k]
+
+    def _first_converged(self, p: F64, d: F64, seeds: Iterable[F64], R: F64 | None
+                         ) -> tuple[RedundantResult | None, str]:
+        """The redundant solve of target p, d (rotation R) from the first of ``seeds`` that
+        converges, and None with the last one's reason if none does."""
         last = None
         for s in seeds:
-            res = self.redundant.solve(p[None], d[None], s[None], None if R is None else R[None])
-            last = res
-            if res.converged[0]:
-                q = res.q[0]
-                return IKResult(q[None], q, None, float(res.condition[0]), float(res.pos_err[0]),
-                                float(res.ang_err[0]))
+            last = self.redundant.solve(p[None], d[None], s[None], None if R is None else R[None])
+            if last.converged[0]:
+                return last, ""
         assert last is not None
-        return IKResult(np.zeros((0, self.chain.n)), None, last.reason[0])
+        reason = last.reason[0]
+        assert reason is not None
+        return None, reason
+
+    def _refine(self, p: F64, d: F64, seeds: Iterable[F64], R: F64 | None) -> IKResult:
+        res, reason = self._first_converged(p, d, seeds, R)
+        if res is None:
+            return IKResult(np.zeros((0, self.chain.n)), None, reason)
+        q = res.q[0]
+        return IKResult(q[None], q, None, float(res.condition[0]), float(res.pos_err[0]),
+                        float(res.ang_err[0]))
 
     # ------------------------------------------------------------------ paths
     def solve_path(self, positions: ArrayLike, directions: ArrayLike, mode: Mode = "redundant",
@@ -273,13 +320,12 @@ class IKSolver:
             # just failed)
             seeds = itertools.islice(self._seed_list(P[i:i + 1], D[i:i + 1], prev),
                                      0 if prev is None else 1, _PATH_SEEDS)
-            r = (IKResult(np.zeros((0, self.chain.n)), None, far) if far
-                 else self._refine(P[i], D[i], seeds, None))
-            if r.chosen is None:
+            res, why = (None, far) if far else self._first_converged(P[i], D[i], seeds, None)
+            if res is None:
                 q[i] = np.nan
-                reason[i] = r.reason
+                reason[i] = why
                 continue
-            qi = r.chosen if prev is None else nearest_equivalent(self.chain, r.chosen, prev)
+            qi = res.q[0] if prev is None else nearest_equivalent(self.chain, res.q[0], prev)
             q[i] = prev = qi
             reason[i] = None
         return prev
