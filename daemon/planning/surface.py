@@ -23,11 +23,12 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass, field
+from types import ModuleType
 from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.ndimage import gaussian_filter, percentile_filter
+from scipy.ndimage import gaussian_filter
 from scipy.spatial import cKDTree
 
 from daemon.kinematics.geometry import unit
@@ -36,6 +37,14 @@ from daemon.planning.settings import PathConfig
 
 F64 = NDArray[np.float64]
 Mask = NDArray[np.bool_]
+
+
+def kernels() -> ModuleType:
+    """The compiled kernels (geometry_jit.py), imported on first use (numba takes ~0.5 s to
+    import)."""
+    from daemon.planning import geometry_jit
+
+    return geometry_jit
 
 
 class PlanningError(ValueError):
@@ -192,10 +201,8 @@ class LocalSurface:
     the cloud is sparse and down-weight outliers along the line (see there)."""
 
     def __init__(self, points: F64, sigma: float, k: int = 24):
-        self.points = points
-        self.tree = cKDTree(points, balanced_tree=False)  # a median split builds twice as slowly
-        # the neighbours are gathered per coordinate: faster than gathering rows of (N, 3)
-        self.columns = [np.ascontiguousarray(points[:, k]) for k in range(3)]
+        self.points = np.ascontiguousarray(points, dtype=np.float64)
+        self.tree = cKDTree(self.points, balanced_tree=False)  # a median split builds twice as slowly
         self.sigma = sigma
         self.k = min(k, len(points))
 
@@ -214,32 +221,17 @@ class LocalSurface:
         ``outlier_m`` (> 0): the last estimate is refined by Tukey's biweight on the offsets along the
         line (points this far from the estimate weigh nothing): returns a few centimetres in
         front of the rock (wire mesh, a bolt plate, stray returns) no longer pull it inwards."""
-        x = np.asarray(origin, dtype=float)
-        lateral = np.zeros(len(x))
+        jit = kernels()
+        x = np.ascontiguousarray(origin, dtype=np.float64)
+        d = np.ascontiguousarray(direction, dtype=np.float64)
+        low = np.zeros(len(x))
         m = min(int(min_points), self.k)
         for last in (False, True):
             # two threads: the searches are most of the planner's path step
             dist, idx = self.tree.query(x, k=self.k, workers=2)
-            idx = idx.reshape(len(x), -1)
-            along = sum((col[idx] - x[:, k, None]) * direction[:, k, None]
-                        for k, col in enumerate(self.columns))
-            lateral2 = np.maximum(dist.reshape(len(x), -1) ** 2 - along ** 2, 0.0)
-            sigma2 = np.full((len(x), 1), self.sigma ** 2)
-            if m > 0:
-                sigma2 = np.maximum(sigma2, np.partition(lateral2, m - 1, axis=1)[:, m - 1:m])
-            w = np.exp(-0.5 * lateral2 / sigma2) + 1e-12
-            est = np.sum(w * along, axis=1) / np.sum(w, axis=1)
-            if last and outlier_m > 0:
-                for _ in range(3):
-                    u2 = ((along - est[:, None]) / outlier_m) ** 2
-                    wr = w * np.maximum(1.0 - u2, 0.0) ** 2
-                    total = np.sum(wr, axis=1)
-                    # all neighbours beyond the cut: the plain mean stands
-                    est = np.where(total > 1e-9, np.sum(wr * along, axis=1)
-                                   / np.maximum(total, 1e-300), est)
-            x = x + est[:, None] * direction
-            lateral = np.sqrt(lateral2.min(axis=1))
-        return x, lateral
+            x, low = jit.probe_lines(x, d, idx.reshape(len(x), -1), dist.reshape(len(x), -1),
+                                     self.points, self.sigma, m, outlier_m, last and outlier_m > 0)
+        return x, np.sqrt(low)
 
 
 def _smooth(values: F64, weights: F64, sigma_cells: float) -> tuple[F64, F64]:
@@ -384,12 +376,10 @@ def section_points(centre: F64, lat: F64, up: F64, angles: ArrayLike, radius: Ar
     return centre + (r * np.cos(a))[..., None] * lat + (r * np.sin(a))[..., None] * up
 
 
-def grid_points(frame: TunnelFrame, stations: F64, angles: F64, radius: F64) -> F64:
-    """``frame.point`` at (stations[i], angles[j], radius[i, j]) (S, A, 3), the frame evaluated
-    once per station instead of once per cell (it costs more than the rest of the grid)."""
-    c = frame.point(stations)
+def _frames(frame: TunnelFrame, stations: F64) -> F64:
+    """Centres, lateral and up axes at the stations (3, S, 3)."""
     _, lat, up = frame.frame(stations)
-    return section_points(c[:, None, :], lat[:, None, :], up[:, None, :], angles, radius)
+    return np.stack([frame.point(stations), lat, up])
 
 
 def build_grid(surface: TargetSurface, s_range: tuple[float, float], cell_m: float,
@@ -431,7 +421,9 @@ def build_grid(surface: TargetSurface, s_range: tuple[float, float], cell_m: flo
     filled, _ = _smooth(r_cell, count, 1.0)
     filled = np.where(count > 0, r_cell, np.where(np.isfinite(filled), filled, r_ref))
     size = 2 * int(np.ceil(2.0 * normal_sigma_m / cell_m)) + 1
-    outer = percentile_filter(filled, 75.0, size=(size, 1), mode="nearest")
+    # scipy's percentile_filter(filled, 75, size=(size, 1), mode="nearest"), compiled: scipy's
+    # is a general N-d rank filter, ten times slower on this 1-d footprint
+    outer = kernels().rank_along_rows(filled, size, int(size * 75.0 / 100.0))
     # cells weigh by the area they cover, not by their points: the footprint's normal is an area
     # average, and a scan samples the rock unevenly (densely where it looks at it square on,
     # near the sensor): weighted by points, a dense patch on one side of the footprint tilts its
@@ -455,23 +447,16 @@ def build_grid(surface: TargetSurface, s_range: tuple[float, float], cell_m: flo
     # behind steel the rock is where its envelope bridges it: the layer there is laid on the rock
     # with the arch embedded in it
     r_range = np.where(np.isfinite(r_range) | (on_steel == 0), r_range, r_norm)
+    # positions and the local planes' normals, their tangents by central differences of the frame
+    # over a cell (the frame evaluated once per station, not once per cell)
     frame = surface.frame
-    pos = grid_points(frame, stations, angles, np.nan_to_num(r_range, nan=r_ref))
-    r0 = np.nan_to_num(r_norm, nan=r_ref)
-    pos_n = grid_points(frame, stations, angles, r0)
-    # tangents of the local planes (slopes per cell), by central differences of the frame
     h_s, h_a = 0.5 * cell_m, 0.5 * da
-    t_s = (grid_points(frame, stations + h_s, angles, r0 + 0.5 * g_s)
-           - grid_points(frame, stations - h_s, angles, r0 - 0.5 * g_s)) / cell_m
-    t_a = (grid_points(frame, stations, angles + h_a, r0 + 0.5 * g_a)
-           - grid_points(frame, stations, angles - h_a, r0 - 0.5 * g_a)) / da
-    nrm = np.cross(t_s, t_a)
-    centre = surface.frame.point(stations)[:, None, :]
-    nrm = np.where((np.sum(nrm * (centre - pos_n), axis=-1) < 0)[..., None], -nrm, nrm)
-    area = np.linalg.norm(nrm, axis=-1) * cell_m * da
+    frames = np.stack([_frames(frame, stations + h) for h in (0.0, h_s, -h_s)])
+    trig = np.stack([(np.cos(angles + h), np.sin(angles + h)) for h in (0.0, h_a, -h_a)])
+    pos, nrm, area = kernels().grid_geometry(frames, trig, np.nan_to_num(r_range, nan=r_ref),
+                                          np.nan_to_num(r_norm, nan=r_ref), g_s, g_a, cell_m, da)
     unknown = ~np.isfinite(r_range)
     pos[unknown] = np.nan
-    nrm = unit(nrm)
     nrm[~np.isfinite(r_norm)] = np.nan
     area[unknown] = 0.0
     return SurfaceGrid(surface.frame, surface.floor_depth, stations, angles, count + on_steel,

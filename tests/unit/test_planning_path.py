@@ -14,7 +14,7 @@ from daemon.kinematics.geometry import angle_between
 from daemon.planning.path import assemble, plan_path, slice_arcs
 from daemon.planning.slicing import arc_stations, spray_points
 from daemon.planning.sources import surface_from_truth
-from daemon.planning.surface import LocalSurface, TargetSurface, build_grid, lining_angle
+from daemon.planning.surface import LocalSurface, SurfaceGrid, TargetSurface, build_grid, lining_angle
 from drivers.sim.world import World
 from tests.unit.test_planning_scene import spray, world
 
@@ -30,7 +30,7 @@ def rough(cfg: Config) -> World:
 
 
 def _setup(w: World, cfg: Config, lo: float = 9.0, hi: float = 10.0
-           ) -> tuple[TargetSurface, np.ndarray, list[np.ndarray], object, LocalSurface]:
+           ) -> tuple[TargetSurface, np.ndarray, list[np.ndarray], SurfaceGrid, LocalSurface]:
     assert w.truth is not None
     surf = surface_from_truth(w.truth, (lo - 0.8, hi + 0.8), 0.031)
     mid = arc_stations(lo, hi, 0.33, 0.05)
@@ -150,6 +150,45 @@ def test_a_gap_in_the_cloud_splits_an_arc_only_where_the_surface_is_unknown(smoo
     assert len(arcs) == 2
     joined = assemble([arcs], grid2, LocalSurface(cut.points, 0.03), pc, 0.33)
     assert not joined.spraying[np.flatnonzero(np.diff(joined.arc) != 0)].any()
+
+
+def _mutual_crossings(surf: TargetSurface, mid: np.ndarray, spacing: float) -> list[np.ndarray]:
+    """The spray points by the full search: every point's nearest in the other slice, both ways."""
+    from scipy.spatial import cKDTree
+
+    tangents, _, _ = surf.frame.frame(mid)
+    out = []
+    for m, t, c in zip(mid, tangents, surf.frame.point(mid), strict=True):
+        a = surf.points[(surf.station >= m - spacing) & (surf.station < m)]
+        b = surf.points[(surf.station >= m) & (surf.station < m + spacing)]
+        ab, ba = cKDTree(b).query(a)[1], cKDTree(a).query(b)[1]
+        mutual = np.flatnonzero(ba[ab] == np.arange(len(a)))
+        pa, pb = a[mutual], b[ab[mutual]]
+        f = ((c - pa) @ t) / ((pb - pa) @ t)
+        out.append(pa + f[:, None] * (pb - pa))
+    return out
+
+
+def test_spray_points_miss_no_pair_beside_a_gap_or_a_hole(cfg: Config) -> None:
+    """Only the points near a middle plane and those that could still be in a pair are searched:
+    on a curved tunnel, with unseen bands across one middle plane (16 cm: an arch left out) and
+    beside another, a hole in a slice from its middle plane on with a few lone points in it (the
+    nearest of a point in front of it lies beyond the near ones), the spray points are exactly the
+    full search's."""
+    w = world(cfg, rough=True, curve_radius_m=150.0)
+    assert w.truth is not None
+    surf = surface_from_truth(w.truth, (8.4, 10.6), 0.03)
+    mid = arc_stations(9.0, 10.0, 0.33, 0.05)
+    hole = (surf.station >= mid[3]) & (surf.station < mid[3] + 0.25) & (np.abs(surf.angle - 1.2) < 0.04)
+    cut = (np.abs(surf.station - mid[1]) < 0.08) | (np.abs(surf.station - mid[2] - 0.1) < 0.05) | hole
+    lone = np.flatnonzero(hole)[::50]
+    cut[lone] = False
+    seen = surf.select(~cut)
+    got, expected = spray_points(seen, mid, 0.33), _mutual_crossings(seen, mid, 0.33)
+    assert [len(p) for p in got] == [len(p) for p in expected]
+    assert min(len(p) for p in got) > 100
+    for p, e in zip(got, expected, strict=True):
+        assert np.array_equal(p, e)
 
 
 def test_spray_points_are_every_mutually_nearest_pair_of_neighbouring_slices(rough: World,

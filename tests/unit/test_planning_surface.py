@@ -1,16 +1,26 @@
 """The planner's surface model on clouds like a LiDAR's: the stand-off's local surface estimate on
 sparse, noisy planes with a layer of returns in front of them (wire mesh), and the footprint
-normals where the cloud samples the rock unevenly or not at all."""
+normals where the cloud samples the rock unevenly or not at all; its compiled kernels against the
+numpy and scipy code they replaced."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.ndimage import percentile_filter
 
 from daemon.config import Config
 from daemon.kinematics.geometry import angle_between
 from daemon.planning.sources import surface_from_truth
-from daemon.planning.surface import LocalSurface, SurfaceGrid, TargetSurface, build_grid
+from daemon.planning.surface import (
+    LocalSurface,
+    SurfaceGrid,
+    TargetSurface,
+    build_grid,
+    kernels,
+)
 from tests.unit.test_planning_scene import world
 
 DOWN = np.array([0.0, 0.0, -1.0])
@@ -129,3 +139,96 @@ def test_a_lone_return_far_from_the_rest_is_no_target_cell(rock: TargetSurface) 
     assert lone.any()  # such cells exist in the grid
     assert not (mask & lone).any() and np.isfinite(g.normal[mask]).all()
     assert mask[g.stations < 9.4].any()  # the densely seen rock is still a target
+
+
+def _probe_reference(points: np.ndarray, sigma: float, origin: np.ndarray, direction: np.ndarray,
+                     min_points: int, outlier_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """LocalSurface.probe as numpy (N, k) arrays: what the compiled per-line kernel replaced."""
+    from scipy.spatial import cKDTree
+
+    tree, k = cKDTree(points), min(24, len(points))
+    x, m = origin.copy(), min(min_points, k)
+    lateral = np.zeros(len(x))
+    for last in (False, True):
+        dist, idx = tree.query(x, k=k)
+        along = np.sum((points[idx] - x[:, None, :]) * direction[:, None, :], axis=2)
+        lateral2 = np.maximum(dist ** 2 - along ** 2, 0.0)
+        sigma2 = np.full((len(x), 1), sigma ** 2)
+        if m > 0:
+            sigma2 = np.maximum(sigma2, np.sort(lateral2, axis=1)[:, m - 1:m])
+        w = np.exp(-0.5 * lateral2 / sigma2) + 1e-12
+        est = np.sum(w * along, axis=1) / np.sum(w, axis=1)
+        if last and outlier_m > 0:
+            for _ in range(3):
+                wr = w * np.maximum(1.0 - ((along - est[:, None]) / outlier_m) ** 2, 0.0) ** 2
+                total = np.sum(wr, axis=1)
+                est = np.where(total > 1e-9, np.sum(wr * along, axis=1) / np.maximum(total, 1e-300),
+                               est)
+        x = x + est[:, None] * direction
+        lateral = np.sqrt(lateral2.min(axis=1))
+    return x, lateral
+
+
+@pytest.mark.parametrize(("min_points", "outlier_m"), [(0, 0.0), (4, 0.0), (4, 0.045)])
+def test_the_compiled_probe_is_the_numpy_estimate(min_points: int, outlier_m: float) -> None:
+    """The probe's compiled per-line step gives what the (N, k) numpy arrays gave (fixed and grown
+    σ, with and without the biweight), on a sparse noisy plane with mesh returns and tilted lines,
+    some far from any point."""
+    pts = plane_cloud(3000, 0.01, 0.1, 11)
+    rng = np.random.default_rng(12)
+    origin = np.vstack([probes(300, 13), [[5.0, 5.0, 0.3]]])
+    direction = np.tile(DOWN, (len(origin), 1)) + rng.normal(0.0, 0.2, (len(origin), 3))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    hit, lateral = LocalSurface(pts, 0.03).probe(origin, direction, min_points, outlier_m)
+    ref_hit, ref_lateral = _probe_reference(pts, 0.03, origin, direction, min_points, outlier_m)
+    assert np.allclose(hit, ref_hit, rtol=0.0, atol=1e-12)
+    assert np.allclose(lateral, ref_lateral, rtol=0.0, atol=1e-12)
+    assert lateral[-1] > 1.0  # the far line: no point near it
+
+
+@settings(max_examples=30, deadline=None)
+@given(rows=st.integers(1, 40), cols=st.integers(1, 5), size=st.sampled_from([1, 3, 7, 15]),
+       percentile=st.sampled_from([10.0, 50.0, 75.0]), seed=st.integers(0, 2 ** 16))
+def test_the_compiled_rank_filter_is_scipys(rows: int, cols: int, size: int, percentile: float,
+                                            seed: int) -> None:
+    """The envelope's rank filter along the stations is scipy's percentile_filter with footprint
+    (size, 1) and mode "nearest", ties (values on a coarse lattice) and windows longer than the
+    column included."""
+    x = np.round(np.random.default_rng(seed).normal(5.0, 0.1, (rows, cols)), 2)
+    rank = int(size * percentile / 100.0)
+    got = kernels().rank_along_rows(x, size, rank)
+    assert np.array_equal(got, percentile_filter(x, percentile, size=(size, 1), mode="nearest"))
+
+
+def test_the_compiled_grid_geometry_is_the_frames_central_differences(rock: TargetSurface) -> None:
+    """Positions, normals and areas of the compiled grid kernel are those of the frame's points:
+    tangents as central differences of frame.point over a cell, their cross product turned towards
+    the centre line, about an axis with heading and grade, with uneven radii and slopes."""
+    frame, rng = rock.frame, np.random.default_rng(21)
+    stations, angles = np.linspace(9.0, 10.0, 7), np.linspace(-1.0, 4.0, 9)
+    ds, da = 0.05, 0.01
+    shape = (len(stations), len(angles))
+    r_pos, r_fit = rng.uniform(5.0, 6.0, shape), rng.uniform(5.0, 6.0, shape)
+    g_s, g_a = rng.normal(0.0, 0.02, shape), rng.normal(0.0, 0.05, shape)
+
+    def at(st_: np.ndarray, an: np.ndarray, r: np.ndarray) -> np.ndarray:
+        s, a = np.meshgrid(st_, an, indexing="ij")
+        return frame.point(s, a, r)
+
+    t_s = (at(stations + ds / 2, angles, r_fit + 0.5 * g_s)
+           - at(stations - ds / 2, angles, r_fit - 0.5 * g_s)) / ds
+    t_a = (at(stations, angles + da / 2, r_fit + 0.5 * g_a)
+           - at(stations, angles - da / 2, r_fit - 0.5 * g_a)) / da
+    n = np.cross(t_s, t_a)
+    inward = np.sum(n * (frame.point(stations)[:, None, :] - at(stations, angles, r_fit)), axis=-1)
+    n = np.where((inward < 0)[..., None], -n, n)
+    frames = np.stack([np.stack([frame.point(s), *frame.frame(s)[1:]])
+                       for s in (stations, stations + ds / 2, stations - ds / 2)])
+    trig = np.stack([(np.cos(angles + h), np.sin(angles + h)) for h in (0.0, da / 2, -da / 2)])
+    pos, nrm, area = kernels().grid_geometry(frames, trig, r_pos, r_fit, g_s, g_a, ds, da)
+    assert np.allclose(pos, at(stations, angles, r_pos), rtol=0.0, atol=1e-12)
+    assert np.allclose(nrm, n / np.linalg.norm(n, axis=-1, keepdims=True), rtol=0.0, atol=1e-12)
+    assert np.allclose(area, np.linalg.norm(n, axis=-1) * ds * da, rtol=1e-12, atol=0.0)
+    # the normals point into the tunnel
+    centre = frame.point(stations)[:, None, :]
+    assert (np.sum(nrm * (centre - pos), axis=-1) > 0).all()
