@@ -39,6 +39,9 @@ _STALL_WINDOW = 25
 _PLANE_MOVE = 2.0  # compiled clearance goal: a sample this far (× margin) from its look-up looks again
 _CLEAR_PATIENCE = 15  # clearance-goal iterations without a millimetre's gain before it gives up
 _PARALLEL_TARGETS = 500  # a compiled batch gets a thread per this many targets, up to _WORKERS
+# a round of the clearance goal (an iteration or a few per target, each with the link samples'
+# gradient) gets a thread per this many targets
+_PARALLEL_CLEAR_TARGETS = 200
 _WORKERS = max(1, min(4, os.cpu_count() or 1))
 
 
@@ -72,10 +75,10 @@ class RedundantResult:
         return reason
 
 
-def _split(n: int) -> list[tuple[int, int]]:
-    """Row ranges of a batch of n targets, one per worker thread (one range below
-    ``_PARALLEL_TARGETS`` targets: a thread hand-off costs more than it saves there)."""
-    k = min(_WORKERS, max(1, n // _PARALLEL_TARGETS))
+def _split(n: int, per_thread: int = 0) -> list[tuple[int, int]]:
+    """Row ranges of a batch of n targets, one per worker thread (one range below ``per_thread``,
+    default ``_PARALLEL_TARGETS``, targets: a thread hand-off costs more than it saves there)."""
+    k = min(_WORKERS, max(1, n // (per_thread or _PARALLEL_TARGETS)))
     edges = np.linspace(0, n, k + 1).astype(int)
     return list(itertools.pairwise(edges.tolist()))
 
@@ -326,24 +329,31 @@ class RedundantIK:
         end = min(cfg.clearance_iterations, cfg.max_iterations)
         goal = np.array([clearance.margin, clearance.bound, cfg.weight_clearance, end, _CLEAR_PATIENCE,
                          _PLANE_MOVE * clearance.margin], dtype=float)
-        S = len(clearance.seg)
         seg = np.ascontiguousarray(clearance.seg, dtype=np.int64)
         frac = np.ascontiguousarray(clearance.frac, dtype=float)
-        # each target's samples' planes; a round overwrites the rows of the targets it advances
-        # (the others are done and the kernel does not read theirs)
-        ref, foot, nrm = (np.zeros((n, S, 3)) for _ in range(3))
         for _ in range(end):  # each round advances every active target by at least one iteration
             act = np.flatnonzero(~done & (iters < end))
             if act.size == 0:
                 break
-            r_a, f_a, n_a = clearance.planes(q[act])
-            ref[act], foot[act], nrm[act] = (a.transpose(1, 0, 2) for a in (r_a, f_a, n_a))
-            rj.iterate(P, X, seed_c, q, done, iters, window, best, since, perr, aerr, fresh, end, foot,
-                       nrm, ref, goal, seg, frac, jl, links, par, jt, c, ci)
-        none3 = np.zeros((n, 0, 3))
+            # (S, A, 3), read by the kernel as they are
+            ref, foot, nrm = (np.ascontiguousarray(a, dtype=float) for a in clearance.planes(q[act]))
+
+            def advance(ab: tuple[int, int], act: NDArray[np.int64] = act, planes: tuple[F64, F64, F64]
+                        = (foot, nrm, ref)) -> None:
+                rj.iterate(P, X, seed_c, q, done, iters, window, best, since, perr, aerr, fresh, end,
+                           act[ab[0]:ab[1]], ab[0], *planes, goal, seg, frac, jl, links, par, jt, c, ci)
+
+            # the kernel releases the GIL: the targets of a large round advance on several threads
+            # (each writes only its own rows of the state)
+            parts = _split(act.size, _PARALLEL_CLEAR_TARGETS)
+            if len(parts) == 1:
+                advance(parts[0])
+            else:
+                list(_pool().map(advance, parts))
+        none3 = np.zeros((0, 0, 3))
         rj.iterate(P, X, seed_c, q, done, iters, window, best, since, perr, aerr, fresh,
-                   cfg.max_iterations, none3, none3, none3, np.zeros(0), np.zeros(0, dtype=np.int64),
-                   np.zeros(0), jl, links, par, jt, c, ci)
+                   cfg.max_iterations, np.flatnonzero(~done), 0, none3, none3, none3, np.zeros(0),
+                   np.zeros(0, dtype=np.int64), np.zeros(0), jl, links, par, jt, c, ci)
         rj.finish(P, X, q, links, par, c, perr, aerr, fresh)
         return self._result(q, pt, perr, aerr, iters)
 

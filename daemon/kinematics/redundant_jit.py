@@ -173,11 +173,12 @@ def _cholesky_solve(A: F64, b: F64, L: F64, y: F64) -> None:
 
 @numba.njit(cache=True)
 def _clear_gradient(Z: F64, Og: F64, Ol: F64, jl: I64, jt: F64, seg: I64, frac: F64, foot: F64,
-                    nrm: F64, ref: F64, margin: float, bound: float, g: F64) -> tuple[float, float]:
+                    nrm: F64, ref: F64, col: int, margin: float, bound: float, g: F64
+                    ) -> tuple[float, float]:
     """The clearance goal's gradient in joint units into g (n,), as Clearance.gradient for one
     posture, each link sample's rock taken as the tangent plane at its nearest rock point found
-    earlier (foot, nrm (S, 3); a zero normal: no rock within the bound, the sample is clear) for
-    the sample then at ref (S, 3). Returns the smallest clearance of any sample and the farthest
+    earlier (foot[:, col], nrm[:, col] of (S, A, 3); a zero normal: no rock within the bound, the sample is clear) for
+    the sample then at ref[:, col]. Returns the smallest clearance of any sample and the farthest
     any sample has moved from its ref."""
     n = g.shape[0]
     for j in range(n):
@@ -189,12 +190,12 @@ def _clear_gradient(Z: F64, Og: F64, Ol: F64, jl: I64, jt: F64, seg: I64, frac: 
         x0 = Ol[k, 0] + f * (Ol[k + 1, 0] - Ol[k, 0])
         x1 = Ol[k, 1] + f * (Ol[k + 1, 1] - Ol[k, 1])
         x2 = Ol[k, 2] + f * (Ol[k + 1, 2] - Ol[k, 2])
-        moved = max(moved, (x0 - ref[s_, 0]) ** 2 + (x1 - ref[s_, 1]) ** 2 + (x2 - ref[s_, 2]) ** 2)
-        n0, n1, n2 = nrm[s_, 0], nrm[s_, 1], nrm[s_, 2]
+        moved = max(moved, (x0 - ref[s_, col, 0]) ** 2 + (x1 - ref[s_, col, 1]) ** 2 + (x2 - ref[s_, col, 2]) ** 2)
+        n0, n1, n2 = nrm[s_, col, 0], nrm[s_, col, 1], nrm[s_, col, 2]
         if n0 == 0.0 and n1 == 0.0 and n2 == 0.0:
             val = bound
         else:
-            val = (x0 - foot[s_, 0]) * n0 + (x1 - foot[s_, 1]) * n1 + (x2 - foot[s_, 2]) * n2
+            val = (x0 - foot[s_, col, 0]) * n0 + (x1 - foot[s_, col, 1]) * n1 + (x2 - foot[s_, col, 2]) * n2
         gap = min(gap, val)
         push = margin - val
         if push <= 0.0:
@@ -218,21 +219,23 @@ def _clear_gradient(Z: F64, Og: F64, Ol: F64, jl: I64, jt: F64, seg: I64, frac: 
     return gap, math.sqrt(moved)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def iterate(P: F64, X: F64, seed: F64, q: F64, done: B1, iters: I64, window_err: F64,
             best_gap: F64, since_best: I64, perr_o: F64, aerr_o: F64, fresh: B1, it1: int,
-            foot: F64, nrm: F64, ref: F64, clear: F64, seg: I64, frac: F64, jl: I64, links: I64,
-            par: F64, jt: F64, c: F64, ci: I64) -> None:
-    """RedundantIK.solve's iterations for every target not done, each from its own ``iters``
-    up to it1 − 1, in place on the state (q (N, n), done, iters, window_err, the clearance goal's
-    best_gap and since_best (N,); perr_o, aerr_o (N,) the errors last measured, ``fresh`` where
-    they are those of q as it is, for :func:`finish`); seed (N, n) clipped. With ``clear`` = (margin, bound, weight,
-    last iteration, patience, move) and each target's samples' planes foot, nrm (N, S, 3) found
-    for the samples at ref (N, S, 3), the clearance goal takes part as in the numpy solver, and a
-    target stops early (after at least one iteration) once a sample has moved more than
-    ``move`` from where its plane was found, for the caller to look the rock up again; an empty
-    ``clear`` leaves the goal out."""
-    N, n = q.shape
+            rows: I64, col0: int, foot: F64, nrm: F64, ref: F64, clear: F64, seg: I64, frac: F64,
+            jl: I64, links: I64, par: F64, jt: F64, c: F64, ci: I64) -> None:
+    """RedundantIK.solve's iterations for the targets ``rows`` not done, each from its own
+    ``iters`` up to it1 − 1, in place on the state (q (N, n), done, iters, window_err, the
+    clearance goal's best_gap and since_best (N,); perr_o, aerr_o (N,) the errors last measured,
+    ``fresh`` where they are those of q as it is, for :func:`finish`); seed (N, n) clipped. With
+    ``clear`` = (margin, bound, weight, last iteration, patience, move) and the samples' planes
+    foot, nrm (S, A, 3) found for the samples at ref (S, A, 3), those of rows[i] in column
+    col0 + i (as Clearance.planes gives them for a slice of the rows, not copied into a
+    per-target layout), the clearance goal takes part as in the numpy solver, and a target stops
+    early (after at least one iteration) once a sample has moved more than ``move`` from where
+    its plane was found, for the caller to look the rock up again; an empty ``clear`` leaves the
+    goal out. Runs without the GIL: disjoint rows may advance on several threads."""
+    n = q.shape[1]
     Ju, Jf = np.empty((5, n)), np.empty((5, n))
     e, y, b = np.empty(5), np.empty(5), np.empty(5)
     A, L = np.empty((5, 5)), np.zeros((5, 5))
@@ -243,7 +246,8 @@ def iterate(P: F64, X: F64, seed: F64, q: F64, done: B1, iters: I64, window_err:
     free = np.empty(n, dtype=np.bool_)
     rot = c[C_ROT]
     use_clear = clear.shape[0] > 0
-    for k in range(N):
+    for i in range(rows.shape[0]):
+        k = rows[i]
         qk, sk = q[k], seed[k]
         start = iters[k]
         for it in range(start, it1):
@@ -258,7 +262,7 @@ def iterate(P: F64, X: F64, seed: F64, q: F64, done: B1, iters: I64, window_err:
             else:
                 grad[:] = 0.0
             if use_clear and c[C_GAIN] > 0 and it < clear[3] and since_best[k] < clear[4]:
-                gap, moved = _clear_gradient(Z, Og, Ol, jl, jt, seg, frac, foot[k], nrm[k], ref[k],
+                gap, moved = _clear_gradient(Z, Og, Ol, jl, jt, seg, frac, foot, nrm, ref, col0 + i,
                                              clear[0], clear[1], gc)
                 if moved > clear[5] and it > start:
                     break  # the planes are stale here: the caller looks the rock up again
@@ -372,10 +376,10 @@ def solve_batch(P: F64, X: F64, seeds: F64, jl: I64, links: I64, par: F64, jt: F
     best = np.full(N, -np.inf)
     since = np.zeros(N, dtype=np.int64)
     perr, aerr, fresh = np.empty(N), np.empty(N), np.zeros(N, dtype=np.bool_)
-    none3 = np.zeros((N, 0, 3))
-    iterate(P, X, seed, q, done, iters, window, best, since, perr, aerr, fresh, ci[I_MAX_IT], none3,
-            none3, none3, np.zeros(0), np.zeros(0, dtype=np.int64), np.zeros(0), jl, links, par, jt,
-            c, ci)
+    none3 = np.zeros((0, 0, 3))
+    iterate(P, X, seed, q, done, iters, window, best, since, perr, aerr, fresh, ci[I_MAX_IT],
+            np.arange(N), 0, none3, none3, none3, np.zeros(0), np.zeros(0, dtype=np.int64), np.zeros(0),
+            jl, links, par, jt, c, ci)
     finish(P, X, q, links, par, c, perr, aerr, fresh)
     return q, perr, aerr, iters
 
@@ -395,7 +399,7 @@ def solve_chain(P: F64, X: F64, start: F64, jl: I64, links: I64, par: F64, jt: F
     done, iters = np.zeros(1, dtype=np.bool_), np.zeros(1, dtype=np.int64)
     window, best, since = np.full(1, np.inf), np.full(1, -np.inf), np.zeros(1, dtype=np.int64)
     perr, aerr, fresh = np.empty(1), np.empty(1), np.zeros(1, dtype=np.bool_)
-    none3 = np.zeros((1, 0, 3))
+    none3, row = np.zeros((0, 0, 3)), np.zeros(1, dtype=np.int64)
     prev = start.copy()
     for k in range(N):
         for j in range(n):
@@ -403,7 +407,7 @@ def solve_chain(P: F64, X: F64, start: F64, jl: I64, links: I64, par: F64, jt: F
             one_seed[0, j] = one_q[0, j]
         done[0], iters[0], window[0], best[0], since[0], fresh[0] = False, 0, np.inf, -np.inf, 0, False
         iterate(P[k:k + 1], X[k:k + 1], one_seed, one_q, done, iters, window, best, since, perr,
-                aerr, fresh, ci[I_MAX_IT], none3, none3, none3, np.zeros(0),
+                aerr, fresh, ci[I_MAX_IT], row, 0, none3, none3, none3, np.zeros(0),
                 np.zeros(0, dtype=np.int64), np.zeros(0), jl, links, par, jt, c, ci)
         finish(P[k:k + 1], X[k:k + 1], one_q, links, par, c, perr, aerr, fresh)
         if not (perr[0] < c[C_PTOL] * 10 and aerr[0] < c[C_ATOL] * 10):

@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from daemon.kinematics.chain import F64, Chain
-from daemon.kinematics.clearance import Clearance, warm_kernels
+from daemon.kinematics.clearance import Clearance, RockCloud, warm_kernels
 from daemon.kinematics.fixed_ik import FixedJointIK, FixedSolutions, axis_poses
 from daemon.kinematics.geometry import unit, wrap_angle
 from daemon.kinematics.redundant_ik import RedundantIK, RedundantResult
@@ -120,14 +120,17 @@ class IKSolver:
     def warm(self) -> None:
         """Load the compiled IK kernels now (their first use in a process loads them from numba's
         cache, ~0.5 s, or compiles them, seconds, after an install), so that a plan does not:
-        the redundant solver's (with and without a clearance goal is the same kernel) and the
-        closed form's for one pose and for a few, the redundant solver's run along a path, and
-        the rock queries' screen and link samples."""
+        the redundant solver's without and with a clearance goal (a rock point above the tip)
+        and the closed form's for one pose and for a few, the redundant solver's run along a
+        path, and the rock queries' screen and link samples."""
         ch = self.chain
         T = ch.fk(ch.mid)
-        self.polish.solve(T[None, :3, 3], T[None, :3, 0], ch.mid[None])
-        self.redundant.solve_chain(T[None, :3, 3], T[None, :3, 0], ch.mid)
+        tip, axis = T[None, :3, 3], T[None, :3, 0]
+        self.polish.solve(tip, axis, ch.mid[None])
+        self.redundant.solve_chain(tip, axis, ch.mid)
         warm_kernels(ch)
+        rock = RockCloud(tip + np.array([0.0, 0.0, 0.5]), np.array([[0.0, 0.0, -1.0]]), 0.1, 0.5)
+        self.redundant.solve(tip, axis, ch.mid[None], clearance=Clearance(ch, rock, 0.1))
         self.fixed.solve(T)
         self.fixed.solve(np.stack([T, T]))
 

@@ -205,12 +205,14 @@ def test_compiled_clearance_goal_with_planes_keeps_the_task_and_clears_the_links
 def test_warm_loads_the_compiled_kernels_a_plan_uses(cfg: Config, chain: Chain,
                                                      monkeypatch: pytest.MonkeyPatch) -> None:
     """What the daemon calls at start-up: the redundant solver's and the closed form's kernels,
-    the run along a path, the link samples and the rock screen are each called."""
+    the run along a path, the clearance goal's iterations, the link samples and the rock screen
+    are each called."""
     from daemon.kinematics import clearance_jit, redundant_jit
 
     called: list[str] = []
     for module, name in ((redundant_jit, "solve_batch"), (redundant_jit, "solve_chain"),
-                         (redundant_jit, "link_samples"), (clearance_jit, "near_points")):
+                         (redundant_jit, "iterate"), (redundant_jit, "link_samples"),
+                         (clearance_jit, "near_points")):
         kernel = getattr(module, name)
 
         def spy(*args, _k=kernel, _n=name):  # type: ignore[no-untyped-def]
@@ -222,7 +224,7 @@ def test_warm_loads_the_compiled_kernels_a_plan_uses(cfg: Config, chain: Chain,
     assert s.polish._jit is None and s.fixed._jit is None
     s.warm()
     assert s.polish._jit is not None and s.fixed._jit is not None
-    assert set(called) == {"solve_batch", "solve_chain", "link_samples", "near_points"}
+    assert set(called) == {"solve_batch", "solve_chain", "iterate", "link_samples", "near_points"}
 
 
 def test_chained_solve_matches_one_solve_per_target_and_stops_at_the_first_miss(
@@ -282,3 +284,25 @@ def test_compiled_link_samples_are_the_frames_points(chain: Chain) -> None:
     clear = Clearance(chain, RockCloud(rock, rock, 0.05, 0.5), 0.125)
     q = rng.uniform(chain.lower, chain.upper, (40, chain.n))
     np.testing.assert_allclose(clear._samples(q), clear._points(q)[0], atol=1e-12)
+
+
+def test_clearance_rounds_split_over_threads_give_the_same_joints(solver: IKSolver, chain: Chain,
+                                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    """The clearance goal's rounds with the targets advanced on several threads: every target's
+    joints, iterations and convergence are those of one thread (a target reads only its own
+    planes and writes only its own row)."""
+    import daemon.kinematics.redundant_ik as ri
+    from daemon.kinematics.clearance import Clearance
+
+    P, X, S, crown, down = _crown_case(chain)
+    clear = Clearance(chain, RockCloud(crown, down, 0.05, 0.5), 0.125)
+    monkeypatch.setattr(ri, "_WORKERS", 1)
+    one = solver.redundant.solve(P, X, S, clearance=clear)
+    monkeypatch.setattr(ri, "_WORKERS", 3)
+    monkeypatch.setattr(ri, "_PARALLEL_CLEAR_TARGETS", 10)
+    assert len(ri._split(len(P), ri._PARALLEL_CLEAR_TARGETS)) == 3
+    split = solver.redundant.solve(P, X, S, clearance=clear)
+    assert one.converged.mean() > 0.5
+    np.testing.assert_array_equal(one.q, split.q)
+    np.testing.assert_array_equal(one.iterations, split.iterations)
+    np.testing.assert_array_equal(one.converged, split.converged)
