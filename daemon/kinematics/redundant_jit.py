@@ -150,8 +150,9 @@ def _null_gradient(q: F64, seed: F64, jt: F64, c: F64, ci: I64, g: F64) -> None:
 
 
 @numba.njit(cache=True)
-def _cholesky_solve(A: F64, b: F64, L: F64, y: F64) -> None:
-    """y = A⁻¹·b for a symmetric positive definite A (5, 5); L is scratch."""
+def _cholesky(A: F64, L: F64) -> None:
+    """The Cholesky factor L (5, 5) of a symmetric positive definite A, of which only the lower
+    triangle is read."""
     k = A.shape[0]
     for i in range(k):
         for j in range(i + 1):
@@ -159,6 +160,13 @@ def _cholesky_solve(A: F64, b: F64, L: F64, y: F64) -> None:
             for p in range(j):
                 s -= L[i, p] * L[j, p]
             L[i, j] = math.sqrt(max(s, 1e-300)) if i == j else s / L[j, j]
+
+
+@numba.njit(cache=True)
+def _cholesky_solve(L: F64, b: F64, y: F64) -> None:
+    """y = A⁻¹·b from the Cholesky factor L of A (the task step and the null-space projection
+    solve with the same A: it is factored once)."""
+    k = L.shape[0]
     for i in range(k):
         s = b[i]
         for p in range(i):
@@ -292,12 +300,13 @@ def iterate(P: F64, X: F64, seed: F64, q: F64, done: B1, iters: I64, window_err:
                     for j in range(n):
                         Jf[r, j] = Ju[r, j] if free[j] else 0.0
                 for r in range(5):
-                    for s in range(5):
+                    for s in range(r + 1):  # the lower triangle: all the factorisation reads
                         acc = 0.0
                         for j in range(n):
                             acc += Jf[r, j] * Jf[s, j]
                         A[r, s] = acc + (lam2 if r == s else 0.0)
-                _cholesky_solve(A, e, L, y)
+                _cholesky(A, L)
+                _cholesky_solve(L, e, y)
                 for j in range(n):
                     acc = 0.0
                     for r in range(5):
@@ -312,7 +321,7 @@ def iterate(P: F64, X: F64, seed: F64, q: F64, done: B1, iters: I64, window_err:
                         for j in range(n):
                             acc += Jf[r, j] * gf[j]
                         b[r] = acc
-                    _cholesky_solve(A, b, L, y)
+                    _cholesky_solve(L, b, y)
                     for j in range(n):
                         acc = 0.0
                         for r in range(5):

@@ -357,19 +357,16 @@ class IKSolver:
         # the points between two solved coarse points, in one batch, each by the least motion
         # from the interpolation of its coarse neighbours (no null-space goals: those would
         # settle each point somewhere else in the null space and the joints would zigzag)
-        inner: list[int] = []
-        seeds: list[F64] = []
-        for a, b in itertools.pairwise(coarse):
-            if b - a < 2 or np.isnan(q[a, 0]) or np.isnan(q[b, 0]):
-                continue
-            qb = nearest_equivalent(ch, q[b], q[a])
-            for i in range(a + 1, b):
-                f = (s[i] - s[a]) / max(s[b] - s[a], 1e-12)
-                inner.append(i)
-                seeds.append((1 - f) * q[a] + f * qb)
-        if inner:
-            ii = np.array(inner)
-            res = self.polish.solve(P[ii], D[ii], np.array(seeds))
+        c = np.array(coarse)
+        a, b = c[:-1], c[1:]
+        use = (b - a >= 2) & ~np.isnan(q[a, 0]) & ~np.isnan(q[b, 0])
+        a, b = a[use], b[use]
+        if a.size:
+            pair = np.repeat(np.arange(a.size), b - a - 1)  # the coarse pair each inner point is in
+            ii = np.concatenate([np.arange(lo + 1, hi) for lo, hi in zip(a, b, strict=True)])
+            qa, qb = q[a][pair], nearest_equivalent(ch, q[b], q[a])[pair]
+            f = ((s[ii] - s[a][pair]) / np.maximum(s[b] - s[a], 1e-12)[pair])[:, None]
+            res = self.polish.solve(P[ii], D[ii], (1 - f) * qa + f * qb)
             q[ii[res.converged]] = res.q[res.converged]
         self._repair(P, D, q, reason, start, coarse)
         q = self.smooth_path(P, D, q)
@@ -429,14 +426,21 @@ class IKSolver:
         ch, n = self.chain, P.shape[0]
         coarse_after = np.searchsorted(coarse, np.arange(n), side="right")
         done_upto = -1
-        for i in range(n):
-            if i <= done_upto:
-                continue
+        while done_upto < n - 1:
+            # the first point after the last stretch that is unsolved or jumps from its left
+            # neighbour (the start for the first; a step with a NaN end compares false), from the
+            # joints as the stretches before it left them
+            if done_upto >= 0:
+                full = q[done_upto:]
+            else:
+                full = np.vstack([q[:1] if start is None else start[None], q])
+            steps = np.max(np.abs(np.diff(full, axis=0)) / ch.range, axis=1) > self.cfg.path_max_step
+            todo = np.flatnonzero(np.isnan(q[done_upto + 1:, 0]) | steps)
+            if todo.size == 0:
+                break
+            i = done_upto + 1 + int(todo[0])
             left = q[i - 1] if i > 0 else start
-            jump = (left is not None and not np.isnan(left[0]) and not np.isnan(q[i, 0])
-                    and np.max(np.abs(q[i] - left) / ch.range) > self.cfg.path_max_step)
-            if not (np.isnan(q[i, 0]) or jump):
-                continue
+            jump = bool(steps[todo[0]])
             end = coarse[coarse_after[i]] if coarse_after[i] < len(coarse) else n - 1
             begin = coarse[coarse_after[i] - 1] if coarse_after[i] > 0 else 0
             if jump and not np.isnan(q[begin, 0]) and not np.isnan(q[end, 0]):
