@@ -110,56 +110,171 @@ def grid_geometry(frames: F64, trig: F64, r_pos: F64, r_fit: F64, g_s: F64, g_a:
 
 
 @numba.njit(cache=True, nogil=True)
-def probe_lines(x: F64, direction: F64, idx: I64, dist: F64, points: F64, sigma: float,
-                min_points: int, outlier_m: float, robust: bool) -> tuple[F64, F64]:
-    """One step of LocalSurface.probe for every line (N): from its origin ``x`` along
-    ``direction``, its neighbours ``idx`` (N, k) at distances ``dist``: the moved origins and
-    the smallest squared distance of a neighbour from the line."""
-    n_lines, k = idx.shape
+def _cell_points(keys: I64, key: int) -> int:
+    """Index of ``key`` in the sorted ``keys``, −1 if absent."""
+    lo, hi = 0, keys.shape[0]
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if keys[mid] < key:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo if lo < keys.shape[0] and keys[lo] == key else -1
+
+
+@numba.njit(cache=True, nogil=True)
+def _take(points: F64, first: int, last: int, x: F64, best_d2: F64, best: I64) -> None:
+    """Points first … last − 1 offered to the k nearest so far (sorted by squared distance)."""
+    k = best.shape[0]
+    for p in range(first, last):
+        d2 = ((points[p, 0] - x[0]) ** 2 + (points[p, 1] - x[1]) ** 2) + (points[p, 2] - x[2]) ** 2
+        if d2 < best_d2[k - 1]:
+            q = k - 1
+            while q > 0 and best_d2[q - 1] > d2:
+                best_d2[q] = best_d2[q - 1]
+                best[q] = best[q - 1]
+                q -= 1
+            best_d2[q] = d2
+            best[q] = p
+
+
+@numba.njit(cache=True, nogil=True)
+def _nearest(points: F64, keys: I64, starts: I64, lo: F64, dims: I64, cell: float, x: F64,
+             within: float, best_d2: F64, best: I64) -> None:
+    """The k nearest (k = len(best)) of ``points`` (sorted by cell, see LocalSurface) to x, given
+    that at least k lie ``within`` this distance (inf: not known): the cells in rings around x's
+    that can hold a point nearer than the k-th found so far, until none outside the rings can
+    (exact: a k-d tree's neighbours, ties aside); all points once the rings are 8 cells out."""
+    c = np.empty(3, dtype=np.int64)
+    for a in range(3):
+        c[a] = math.floor((x[a] - lo[a]) / cell)
+    for attempt in range(2):
+        # a margin on the bound: a point just on it is one of the k
+        best_d2[:] = (within * (1.0 + 1e-9)) ** 2 if attempt == 0 else np.inf
+        best[:] = -1
+        for rho in range(9):
+            if rho == 8:
+                best_d2[:] = np.inf
+                _take(points, 0, points.shape[0], x, best_d2, best)
+                return
+            for di in range(-rho, rho + 1):
+                i = c[0] + di
+                if i < 0 or i >= dims[0]:
+                    continue
+                gi = max(lo[0] + i * cell - x[0], x[0] - lo[0] - (i + 1) * cell, 0.0) ** 2
+                for dj in range(-rho, rho + 1):
+                    j = c[1] + dj
+                    if j < 0 or j >= dims[1]:
+                        continue
+                    gj = gi + max(lo[1] + j * cell - x[1], x[1] - lo[1] - (j + 1) * cell, 0.0) ** 2
+                    if gj >= best_d2[-1]:
+                        continue
+                    step = 1 if abs(di) == rho or abs(dj) == rho else 2 * rho
+                    for dk in range(-rho, rho + 1, step):
+                        kk = c[2] + dk
+                        if kk < 0 or kk >= dims[2]:
+                            continue
+                        g = gj + max(lo[2] + kk * cell - x[2], x[2] - lo[2] - (kk + 1) * cell,
+                                     0.0) ** 2
+                        if g >= best_d2[-1]:
+                            continue
+                        q = _cell_points(keys, (i * dims[1] + j) * dims[2] + kk)
+                        if q >= 0:
+                            _take(points, starts[q], starts[q + 1], x, best_d2, best)
+            # nothing outside the searched cube is nearer than its nearest face
+            reach = np.inf
+            covered = True
+            for a in range(3):
+                reach = min(reach, x[a] - (lo[a] + (c[a] - rho) * cell),
+                            lo[a] + (c[a] + rho + 1) * cell - x[a])
+                covered = covered and c[a] - rho <= 0 and c[a] + rho >= dims[a] - 1
+            if covered or (reach > 0 and best_d2[-1] <= reach * reach):
+                break
+        if best[-1] >= 0:
+            return
+
+
+@numba.njit(cache=True, nogil=True)
+def _estimate(points: F64, x: F64, d: F64, best_d2: F64, best: I64, sigma: float,
+              min_points: int, outlier_m: float, robust: bool, along: F64, lateral2: F64,
+              w: F64) -> tuple[float, float]:
+    """The offset along the line x + t·d of the surface its neighbours ``best`` show (see
+    LocalSurface.probe) and the smallest squared distance of one from the line."""
+    k = best.shape[0]
+    low = np.inf
+    for q in range(k):
+        p = best[q]
+        a = ((points[p, 0] - x[0]) * d[0] + (points[p, 1] - x[1]) * d[1]) + (points[p, 2] - x[2]) * d[2]
+        along[q] = a
+        lateral2[q] = max(best_d2[q] - a * a, 0.0)
+        low = min(low, lateral2[q])
+    sigma2 = sigma * sigma
+    if min_points > 0:
+        part = np.sort(lateral2)
+        sigma2 = max(sigma2, part[min_points - 1])
+    total = 0.0
+    moment = 0.0
+    for q in range(k):
+        w[q] = math.exp(-0.5 * lateral2[q] / sigma2) + 1e-12
+        total += w[q]
+        moment += w[q] * along[q]
+    est = moment / total
+    if robust:
+        for _ in range(3):
+            total = 0.0
+            moment = 0.0
+            for q in range(k):
+                u = (along[q] - est) / outlier_m
+                wr = w[q] * max(1.0 - u * u, 0.0) ** 2
+                total += wr
+                moment += wr * along[q]
+            # all neighbours beyond the cut: the plain mean stands
+            if total > 1e-9:
+                est = moment / total
+    return est, low
+
+
+@numba.njit(cache=True, nogil=True)
+def probe_lines(x: F64, direction: F64, points: F64, keys: I64, starts: I64, lo: F64, dims: I64,
+                cell: float, k: int, sigma: float, min_points: int,
+                outlier_m: float) -> tuple[F64, F64]:
+    """LocalSurface.probe of every line (N) from ``x`` along ``direction``: the surface points
+    (from the origin, then once more from that first estimate, the last step robust if
+    ``outlier_m`` > 0) and the smallest squared distance of a neighbour from the line; ``points``
+    sorted by cell (knn_cells)."""
+    n_lines = x.shape[0]
     out = np.empty((n_lines, 3))
     lateral_min = np.empty(n_lines)
+    best_d2 = np.empty(k)
+    best = np.empty(k, dtype=np.int64)
     along = np.empty(k)
     lateral2 = np.empty(k)
     w = np.empty(k)
-    part = np.empty(k)
+    origin = np.empty(3)
+    prev = np.empty(3)
+    prev_kth = np.inf
     for i in range(n_lines):
-        x0, x1, x2 = x[i, 0], x[i, 1], x[i, 2]
-        d0, d1, d2 = direction[i, 0], direction[i, 1], direction[i, 2]
-        low = np.inf
-        for q in range(k):
-            p = idx[i, q]
-            a = ((points[p, 0] - x0) * d0 + (points[p, 1] - x1) * d1) + (points[p, 2] - x2) * d2
-            along[q] = a
-            lateral2[q] = max(dist[i, q] * dist[i, q] - a * a, 0.0)
-            low = min(low, lateral2[q])
-        sigma2 = sigma * sigma
-        if min_points > 0:
-            part[:] = lateral2
-            part.sort()
-            sigma2 = max(sigma2, part[min_points - 1])
-        total = 0.0
-        moment = 0.0
-        for q in range(k):
-            w[q] = math.exp(-0.5 * lateral2[q] / sigma2) + 1e-12
-            total += w[q]
-            moment += w[q] * along[q]
-        est = moment / total
-        if robust:
-            for _ in range(3):
-                total = 0.0
-                moment = 0.0
-                for q in range(k):
-                    u = (along[q] - est) / outlier_m
-                    wr = w[q] * max(1.0 - u * u, 0.0) ** 2
-                    total += wr
-                    moment += wr * along[q]
-                # all neighbours beyond the cut: the plain mean stands
-                if total > 1e-9:
-                    est = moment / total
-        out[i, 0] = x0 + est * d0
-        out[i, 1] = x1 + est * d1
-        out[i, 2] = x2 + est * d2
-        lateral_min[i] = low
+        origin[:] = x[i]
+        d = direction[i]
+        # the lines come in order along arcs: the previous line's k nearest bound this one's
+        within = prev_kth + math.sqrt(((origin[0] - prev[0]) ** 2 + (origin[1] - prev[1]) ** 2)
+                                      + (origin[2] - prev[2]) ** 2) if i else np.inf
+        prev[:] = origin
+        for last in (False, True):
+            _nearest(points, keys, starts, lo, dims, cell, origin, within, best_d2, best)
+            kth = math.sqrt(best_d2[-1])
+            if not last:
+                prev_kth = kth
+            est, low = _estimate(points, origin, d, best_d2, best, sigma, min_points, outlier_m,
+                                 last and outlier_m > 0, along, lateral2, w)
+            # the moved origin has the k within the k-th distance and the move
+            move = 0.0
+            for a in range(3):
+                move += (est * d[a]) ** 2
+                origin[a] = origin[a] + est * d[a]
+            within = kth + math.sqrt(move)
+            lateral_min[i] = low
+        out[i] = origin
     return out, lateral_min
 
 
@@ -219,7 +334,8 @@ def warm() -> None:
     rank_along_rows(np.zeros((3, 2)), 3, 1)
     grid_geometry(np.ones((3, 3, 2, 3)), np.ones((3, 2, 2)), np.ones((2, 2)), np.ones((2, 2)),
                   np.zeros((2, 2)), np.zeros((2, 2)), 0.1, 0.1)
-    probe_lines(np.zeros((1, 3)), np.ones((1, 3)), np.zeros((1, 2), np.int64), np.ones((1, 2)),
-                np.ones((1, 3)), 0.1, 1, 0.1, True)
+    pts = np.zeros((2, 3))
+    probe_lines(np.ones((1, 3)), np.ones((1, 3)), pts, np.zeros(1, np.int64),
+                np.array([0, 2]), np.zeros(3), np.ones(3, np.int64), 0.1, 2, 0.1, 1, 0.1)
     near_bound(np.zeros((1, 3)), np.ones((2, 3)), np.zeros(2), np.zeros(3), np.eye(3)[:2], 0.1, 1,
                np.ones(1))

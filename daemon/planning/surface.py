@@ -29,7 +29,6 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.ndimage import gaussian_filter
-from scipy.spatial import cKDTree
 
 from daemon.kinematics.geometry import unit
 from daemon.perception.profile import binned_quantile
@@ -45,6 +44,11 @@ def kernels() -> ModuleType:
     from daemon.planning import geometry_jit
 
     return geometry_jit
+
+
+# LocalSurface's cells: on a cloud sampled every 3 cm a line's 24 nearest points lie within the
+# cells around its own (a dozen points each), so that one ring of them is all it searches
+_CELL_M = 0.1
 
 
 class PlanningError(ValueError):
@@ -198,11 +202,27 @@ class LocalSurface:
     """Where a line along the surface normal meets the cloud: the Gaussian-weighted (σ ``sigma``,
     by distance from the line) mean offset along the line of the ``k`` nearest points, from the
     line's origin and then once more from that first estimate. :meth:`probe` can widen σ where
-    the cloud is sparse and down-weight outliers along the line (see there)."""
+    the cloud is sparse and down-weight outliers along the line (see there).
+
+    The nearest points are found in cubic cells (the points sorted by cell, each line's cells
+    searched ring by ring: exact, the k-d tree's neighbours ties aside); compiled, a line's search
+    and estimate cost a fifth of a k-d tree's query alone (geometry_jit.probe_lines)."""
 
     def __init__(self, points: F64, sigma: float, k: int = 24):
-        self.points = np.ascontiguousarray(points, dtype=np.float64)
-        self.tree = cKDTree(self.points, balanced_tree=False)  # a median split builds twice as slowly
+        p = np.asarray(points, dtype=np.float64)
+        # per column: reductions and gathers along axis 0 of (N, 3) are several times slower
+        cols = [np.ascontiguousarray(p[:, a]) for a in range(3)]
+        self.lo = np.array([c.min() for c in cols])
+        i, j, k_ = (np.floor((c - lo) / _CELL_M).astype(np.int64)
+                    for c, lo in zip(cols, self.lo, strict=True))
+        self.dims = np.array([i.max(), j.max(), k_.max()], dtype=np.int64) + 1
+        key = (i * self.dims[1] + j) * self.dims[2] + k_
+        order = np.argsort(key)
+        key = key[order]
+        first = np.flatnonzero(np.concatenate([[True], key[1:] != key[:-1]]))
+        self.points = np.take(p, order, axis=0)
+        self.keys = key[first]
+        self.starts = np.append(first, len(p)).astype(np.int64)
         self.sigma = sigma
         self.k = min(k, len(points))
 
@@ -221,17 +241,12 @@ class LocalSurface:
         ``outlier_m`` (> 0): the last estimate is refined by Tukey's biweight on the offsets along the
         line (points this far from the estimate weigh nothing): returns a few centimetres in
         front of the rock (wire mesh, a bolt plate, stray returns) no longer pull it inwards."""
-        jit = kernels()
-        x = np.ascontiguousarray(origin, dtype=np.float64)
-        d = np.ascontiguousarray(direction, dtype=np.float64)
-        low = np.zeros(len(x))
-        m = min(int(min_points), self.k)
-        for last in (False, True):
-            # two threads: the searches are most of the planner's path step
-            dist, idx = self.tree.query(x, k=self.k, workers=2)
-            x, low = jit.probe_lines(x, d, idx.reshape(len(x), -1), dist.reshape(len(x), -1),
-                                     self.points, self.sigma, m, outlier_m, last and outlier_m > 0)
-        return x, np.sqrt(low)
+        hit, low = kernels().probe_lines(
+            np.ascontiguousarray(origin, dtype=np.float64),
+            np.ascontiguousarray(direction, dtype=np.float64), self.points, self.keys,
+            self.starts, self.lo, self.dims, _CELL_M, self.k, self.sigma,
+            min(int(min_points), self.k), float(outlier_m))
+        return hit, np.sqrt(low)
 
 
 def _smooth(values: F64, weights: F64, sigma_cells: float) -> tuple[F64, F64]:

@@ -169,12 +169,14 @@ def _probe_reference(points: np.ndarray, sigma: float, origin: np.ndarray, direc
     return x, lateral
 
 
-@pytest.mark.parametrize(("min_points", "outlier_m"), [(0, 0.0), (4, 0.0), (4, 0.045)])
-def test_the_compiled_probe_is_the_numpy_estimate(min_points: int, outlier_m: float) -> None:
-    """The probe's compiled per-line step gives what the (N, k) numpy arrays gave (fixed and grown
-    σ, with and without the biweight), on a sparse noisy plane with mesh returns and tilted lines,
-    some far from any point."""
-    pts = plane_cloud(3000, 0.01, 0.1, 11)
+@pytest.mark.parametrize(("n", "min_points", "outlier_m"),
+                         [(3000, 0, 0.0), (3000, 4, 0.0), (3000, 4, 0.045), (150, 4, 0.045)])
+def test_the_compiled_probe_is_the_numpy_estimate(n: int, min_points: int, outlier_m: float) -> None:
+    """The probe's compiled search and estimate give what a k-d tree's neighbours and (N, k) numpy
+    arrays gave (fixed and grown σ, with and without the biweight), on a noisy plane with mesh
+    returns (one point per 4 × 4 cm, and per 16 × 16 cm: the neighbours many cells away) and
+    tilted lines, one far from any point."""
+    pts = plane_cloud(n, 0.01, 0.1, 11)
     rng = np.random.default_rng(12)
     origin = np.vstack([probes(300, 13), [[5.0, 5.0, 0.3]]])
     direction = np.tile(DOWN, (len(origin), 1)) + rng.normal(0.0, 0.2, (len(origin), 3))
