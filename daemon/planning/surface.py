@@ -46,9 +46,10 @@ def kernels() -> ModuleType:
     return geometry_jit
 
 
-# LocalSurface's cells: on a cloud sampled every 3 cm a line's 24 nearest points lie within the
-# cells around its own (a dozen points each), so that one ring of them is all it searches
-_CELL_M = 0.1
+# LocalSurface's cells: on the planner's clouds (sampled every 3 cm) a line's 24 nearest points lie
+# within its own cell and the ring around it, of about 24 points each (measured on the true rock:
+# 0.1 m cells 47 ms for 3 800 lines, 0.14–0.3 m 31–37 ms)
+_CELL_M = 0.2
 
 
 class PlanningError(ValueError):
@@ -205,26 +206,34 @@ class LocalSurface:
     the cloud is sparse and down-weight outliers along the line (see there).
 
     The nearest points are found in cubic cells (the points sorted by cell, each line's cells
-    searched ring by ring: exact, the k-d tree's neighbours ties aside); compiled, a line's search
-    and estimate cost a fifth of a k-d tree's query alone (geometry_jit.probe_lines)."""
+    searched ring by ring: exact, the k-d tree's neighbours ties aside), compiled with the
+    estimate (geometry_jit.probe_lines)."""
 
     def __init__(self, points: F64, sigma: float, k: int = 24):
         p = np.asarray(points, dtype=np.float64)
+        self.sigma = sigma
+        self.k = min(k, len(points))
         # per column: reductions and gathers along axis 0 of (N, 3) are several times slower
         cols = [np.ascontiguousarray(p[:, a]) for a in range(3)]
         self.lo = np.array([c.min() for c in cols])
-        i, j, k_ = (np.floor((c - lo) / _CELL_M).astype(np.int64)
-                    for c, lo in zip(cols, self.lo, strict=True))
-        self.dims = np.array([i.max(), j.max(), k_.max()], dtype=np.int64) + 1
-        key = (i * self.dims[1] + j) * self.dims[2] + k_
-        order = np.argsort(key)
-        key = key[order]
-        first = np.flatnonzero(np.concatenate([[True], key[1:] != key[:-1]]))
+        self.cell = _CELL_M
+        for _ in range(2):
+            i, j, k_ = (np.floor((c - lo) / self.cell).astype(np.int64)
+                        for c, lo in zip(cols, self.lo, strict=True))
+            self.dims = np.array([i.max(), j.max(), k_.max()], dtype=np.int64) + 1
+            key = (i * self.dims[1] + j) * self.dims[2] + k_
+            order = np.argsort(key)
+            key = key[order]
+            first = np.flatnonzero(np.concatenate([[True], key[1:] != key[:-1]]))
+            # cells of about k points: a cloud far denser or sparser than the planner's is cut
+            # again in cells scaled to it (points per cell go with the cell's area on a surface)
+            share = len(p) / len(first) / max(self.k, 1)
+            if 0.25 <= share <= 4.0:
+                break
+            self.cell *= float(np.sqrt(1.0 / share))
         self.points = np.take(p, order, axis=0)
         self.keys = key[first]
         self.starts = np.append(first, len(p)).astype(np.int64)
-        self.sigma = sigma
-        self.k = min(k, len(points))
 
     def hit(self, origin: F64, direction: F64) -> F64:
         """Surface points (M, 3) on the lines origin + t·direction (unit directions)."""
@@ -244,7 +253,7 @@ class LocalSurface:
         hit, low = kernels().probe_lines(
             np.ascontiguousarray(origin, dtype=np.float64),
             np.ascontiguousarray(direction, dtype=np.float64), self.points, self.keys,
-            self.starts, self.lo, self.dims, _CELL_M, self.k, self.sigma,
+            self.starts, self.lo, self.dims, self.cell, self.k, self.sigma,
             min(int(min_points), self.k), float(outlier_m))
         return hit, np.sqrt(low)
 
