@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -28,6 +28,7 @@ from scipy.ndimage import maximum_filter
 
 from daemon.kinematics.chain import Chain
 from daemon.kinematics.solve import IKSolver
+from daemon.planning.aim import reaim
 from daemon.planning.deposition import (
     Samples,
     Schedule,
@@ -145,6 +146,8 @@ class Plan:
     sprays: NDArray[np.bool_] | None = None
     # pieces of the executed spline still sweeping after the routing rounds (reported)
     unrouted: list[SweepingMove] = field(default_factory=list)
+    # each point's spray axis tilt from the normal aim, deg (0: along the normal; see aim.py)
+    tilt_deg: F64 | None = None
 
     @property
     def passes(self) -> int:
@@ -445,10 +448,18 @@ def plan_spray(surface: TargetSurface, solver: IKSolver, cfg: SprayConfig,
     step("clearance")
     unrouted: list[SweepingMove] = []
     timed: Timing | None = None
+    tilt = np.zeros(len(geo.path))
     if obstacles is None:
+        step("aim")
         transits = plan_transits(None, solver.chain, joints.q, reachable, cfg.trajectory.max_joint_step,
                                  cfg.timing.limit_fraction, seed)
     else:
+        aimed = reaim(solver, obstacles, geo.path, joints.q, reachable, list(reason), cfg.trajectory,
+                      cfg.path.standoff_m)
+        geo = replace(geo, path=aimed.path)
+        joints = replace(joints, q=aimed.q)
+        reachable, reason, tilt = aimed.reachable, np.array(aimed.reason, dtype=object), aimed.tilt_deg
+        step("aim")
         transits, reachable, why, unrouted, timed = _routed(geo, sched, cfg, solver.chain, obstacles,
                                                             joints.q, reachable, list(reason), seed)
         reason = np.array(why, dtype=object)
@@ -457,4 +468,4 @@ def plan_spray(surface: TargetSurface, solver: IKSolver, cfg: SprayConfig,
                                                  transits, timed)
     return Plan(geo.region, sched, geo.path, joints, reachable, list(reason), timing, geo.grid,
                 geo.mask, geo.required_mm, predicted, stats, cfg.path.standoff_m, transits, obstacles,
-                sprays, unrouted)
+                sprays, unrouted, tilt)

@@ -8,7 +8,9 @@ times in s from the start of the plan, positions in m in the base frame, ``direc
 spray axis pointing at the surface, joints in D-H order (rad / m), null where not reachable.
 
 Each point also says whether the spray is on from it to the next (``"spray"``: off across holes
-and transits, and where the joints make the nozzle much slower than asked).
+and transits, and where the joints make the nozzle much slower than asked), and how far its
+spray axis is tilted from the surface normal (``"tilt_deg"``: 0, or where it was re-aimed round
+an obstacle, see daemon/planning/aim.py).
 
 Beside them, ``"transits"``: pass 1's long moves, run with the spray off as straight joint-space
 legs from rest to rest (``{"from": point | −1 for the approach from the boom's posture at
@@ -32,12 +34,13 @@ def _num(x: float, nd: int) -> float | None:
 
 def _points(plan: Plan, k: int) -> list[dict[str, Any]]:
     pos, dirs, surf, q, ok, reason, t = plan.pass_points(k)
+    tilt = np.zeros(len(pos)) if plan.tilt_deg is None else plan.tilt_deg[::1 if k % 2 == 0 else -1]
     rows = zip(np.round(t, 3).tolist(), np.round(pos, 4).tolist(), np.round(dirs, 6).tolist(),
                np.round(surf, 4).tolist(), np.round(q, 6).tolist(), ok.tolist(), reason,
-               plan.pass_sprays(k).tolist(), strict=True)
+               plan.pass_sprays(k).tolist(), np.round(tilt, 2).tolist(), strict=True)
     return [{"t": ti, "position": p, "direction": d, "surface_point": s,
-             "joints": qi if o else None, "reachable": o, "reason": r, "spray": on}
-            for ti, p, d, s, qi, o, r, on in rows]
+             "joints": qi if o else None, "reachable": o, "reason": r, "spray": on, "tilt_deg": a}
+            for ti, p, d, s, qi, o, r, on, a in rows]
 
 
 def plan_json(plan: Plan, axis: dict[str, Any], map_file: str, timings: dict[str, float]
@@ -75,6 +78,7 @@ def plan_summary(plan: Plan, chain: Chain) -> dict[str, Any]:
             "predicted_mean_mm": _num(st.mean_mm, 2), "predicted_cv": _num(st.cv, 4),
             "within_tolerance": _num(st.within_tolerance, 4),
             "covered_fraction": _num(st.covered, 4), "m3_per_m": _num(st.m3_per_m, 3),
+            "reaimed": int(np.count_nonzero(plan.tilt_deg)) if plan.tilt_deg is not None else 0,
             "long_moves": plan.long_moves, "detours": sum(len(t.q) > 2 for t in plan.transits),
             "sweeping_moves": len(plan.sweeping),
             "sweeping_closest_m": _num(min((m.closest_m for m in plan.sweeping), default=float("nan")), 3)}

@@ -159,6 +159,16 @@ class TrajectoryConfig(StrictModel):
                                 "1.5 link_clearance_m (and half a sample spacing) of the cloud, "
                                 "it is also looked at between its samples, at points "
                                 "this far apart")
+    reaim_max_tilt_deg: float = Field(30.0, ge=0.0, le=60.0, description="a point the boom "
+                                      "cannot spray along the normal clear of the cloud is tried "
+                                      "with its spray axis tilted up to this far (0: never)")
+    reaim_step_deg: float = Field(10.0, gt=0.0, le=60.0, description="tilts tried: this, twice "
+                                  "this, … up to reaim_max_tilt_deg")
+    reaim_azimuths: int = Field(8, ge=1, le=72, description="sides round the normal each tilt is "
+                                "tried towards")
+    jet_clearance_m: float = Field(0.15, gt=0.0, le=1.0, description="a re-aimed point's jet keeps "
+                                   "this from the cloud from the nozzle to twice this short of "
+                                   "its spot")
     sweep_step_share: float = Field(0.5, gt=0.0, le=1.0, description="a move is looked at at "
                                     "postures so close that no link point moves more than this "
                                     "share of link_clearance_m between two")

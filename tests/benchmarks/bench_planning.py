@@ -137,6 +137,11 @@ def report_plan(name: str, plan: Plan, world: World, chain: Chain, normals: True
     err = np.abs(rock - 1.0)[tgt] * 1000
     hits = pos + rock[:, None] * dirs
     ang = np.degrees(angle_between(-dirs, normals.at(hits)))[tgt]
+    # points re-aimed round an obstacle are tilted from the normal on purpose: their axis is
+    # measured against the tilt planned, the others' against the normal
+    tilt = (plan.tilt_deg if plan.tilt_deg is not None else np.zeros(len(pos)))[tgt]
+    aimed = tilt > 0
+    ang_aimed, ang = np.abs(ang[aimed] - tilt[aimed]), ang[~aimed]
     st = plan.stats
     step = plan.joints.max_step / chain.range
     j = int(np.argmax(step))
@@ -156,7 +161,12 @@ def report_plan(name: str, plan: Plan, world: World, chain: Chain, normals: True
               f"{np.mean(e2 <= 20) * 100:.2f} %, p95 {np.percentile(e2, 95):.1f} mm")
     print(f"  spray axis vs true normal (footprint σ {normals.sigma:.3f} m) mean {ang.mean():.2f}°, "
           f"p95 {np.percentile(ang, 95):.2f}°, max {ang.max():.2f}°, within 2° "
-          f"{np.mean(ang <= 2.0) * 100:.2f} %   (target 2°)")
+          f"{np.mean(ang <= 2.0) * 100:.2f} %   (target 2°; the {len(ang)} points aimed along the normal)")
+    if aimed.any():
+        levels = ", ".join(f"{t:.0f}° {np.sum(tilt[aimed] == t)}" for t in np.unique(tilt[aimed]))
+        print(f"  re-aimed round an obstacle (holes along the normal): {aimed.sum()} target points, "
+              f"tilted {levels}; their axis vs the true normal, less the tilt: mean "
+              f"{ang_aimed.mean():.2f}°, max {ang_aimed.max():.2f}°")
     print(f"  reachable points {plan.reachable.mean() * 100:.2f} %, covered target area "
           f"{st.covered * 100:.2f} % of {st.area_m2:.1f} m²   (target ≥ 99 %)")
     print(f"  predicted layer mean {st.mean_mm:.1f} mm, CV {st.cv * 100:.2f} % (target ≤ 10 %), "

@@ -112,8 +112,9 @@ def test_json_has_exactly_the_documented_fields(plan: Plan, chain: Chain) -> Non
     assert len(doc["passes"]) == plan.passes
     pt = doc["passes"][0]["points"][0]
     assert set(pt) == {"t", "position", "direction", "surface_point", "joints", "reachable", "reason",
-                       "spray"}
+                       "spray", "tilt_deg"}
     assert len(pt["joints"]) == 8 and pt["reachable"] is True and pt["reason"] is None
+    assert pt["tilt_deg"] == 0.0  # nothing re-aimed without the clearance check
     assert set(doc["coverage"]) == {"target_area_m2", "covered_fraction"}
     assert set(doc["thickness"]) == {"target_mm", "predicted_mean_mm", "predicted_cv", "map"}
     assert doc["thickness"]["map"] == "plan.png"
@@ -189,11 +190,18 @@ def test_the_boom_bends_around_an_obstacle_next_to_it(
 def test_postures_too_close_to_an_obstacle_become_holes_with_a_reason(
         surface: TargetSurface, solver: IKSolver, short: SprayConfig, plan: Plan) -> None:
     """An object in front of the nozzle where it must spray (nearer than the nozzle clearance):
-    no posture helps, so those points stay in the plan, unreachable, with the reason, and the
-    map shows less there."""
+    no posture along the normal helps, so with re-aiming off those points stay in the plan,
+    unreachable, with the reason, and the map shows less there. With it on (the default) they
+    are sprayed from beside the object, tilted about the same spots."""
     tip = plan.path.positions[40:43]
     extra = cube(tip + np.array([0.0, 0.0, 0.15]), 0.02, 3)
-    p = plan_spray(_with_extra(surface, extra), solver, spray(short, trajectory={"clearance": True}))
+    aimed = plan_spray(_with_extra(surface, extra), solver, spray(short, trajectory={"clearance": True}))
+    assert aimed.tilt_deg is not None and (aimed.tilt_deg[40:43] > 0).all() and aimed.reachable[40:43].all()
+    np.testing.assert_array_equal(aimed.path.surface, plan.path.surface)
+    normal = aimed.tilt_deg == 0
+    np.testing.assert_array_equal(aimed.path.positions[normal], plan.path.positions[normal])
+    p = plan_spray(_with_extra(surface, extra), solver,
+                   spray(short, trajectory={"clearance": True, "reaim_max_tilt_deg": 0.0}))
     # every point is either reachable or says why not
     assert all((r is None) == ok for r, ok in zip(p.reason, p.reachable, strict=True))
     assert len(p.path) == len(plan.path)
