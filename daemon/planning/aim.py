@@ -9,10 +9,12 @@ surface point, at the same stand-off. For each hole, tilts of ``reaim_step_deg``
 are tried at ``reaim_azimuths`` azimuths round the normal; a candidate is kept where the nozzle
 keeps ``nozzle_clearance_m`` from the cloud, the jet from the nozzle to within
 ``jet_clearance_m``·2 of the surface keeps ``jet_clearance_m`` from it (nothing between the
-nozzle and its spot), the redundant IK with the clearance goal converges, and the posture passes
-the clearance check. Per hole the least tilt wins, and of those the posture nearest its
-neighbour's (continuity). The deposition model then accounts for the tilt (rebound grows with
-the incidence angle), so the predicted layer shows what the tilt costs.
+nozzle and its spot), the redundant IK with the clearance goal converges, the posture passes the
+clearance check, and no joint steps more than ``reaim_max_step`` of its range from the
+neighbour's posture it was solved from (another posture family would swing there and back). Per
+hole the least tilt wins, and of those the posture nearest its neighbour's (continuity). The
+deposition model then accounts for the tilt (rebound grows with the incidence angle), so the
+predicted layer shows what the tilt costs.
 """
 
 from __future__ import annotations
@@ -98,14 +100,15 @@ def reaim(solver: IKSolver, obstacles: Obstacles, path: SprayPath, q: F64, reach
         seed = q[near]
         res = solver.redundant.solve(nozzle[h, a], d[h, a], seed, clearance=goal)
         sol = chain.clip(res.q)
-        win = res.converged.copy()
+        far = np.max(np.abs(sol - seed) / chain.range, axis=1)
+        # a posture of another family than its neighbour's is a long swing there and back
+        win = res.converged & (far <= cfg.reaim_max_step)
         if win.any():
             win[win] = obstacles.check(chain, sol[win])[0]
         if not win.any():
             continue
         # per hole: the posture nearest its neighbour's
-        far = np.where(win, np.max(np.abs(sol - seed) / chain.range, axis=1), np.inf)
-        order = np.lexsort((far, h))
+        order = np.lexsort((np.where(win, far, np.inf), h))
         first = order[np.searchsorted(h[order], np.unique(h[win]))]
         first = first[win[first]]
         i = idx[first]

@@ -166,6 +166,8 @@ class TrajectoryConfig(StrictModel):
                                   "this, … up to reaim_max_tilt_deg")
     reaim_azimuths: int = Field(8, ge=1, le=72, description="sides round the normal each tilt is "
                                 "tried towards")
+    reaim_max_step: float = Field(0.3, gt=0.0, le=1.0, description="a re-aimed posture steps at "
+                                  "most this share of a joint's range from its neighbour's")
     jet_clearance_m: float = Field(0.15, gt=0.0, le=1.0, description="a re-aimed point's jet keeps "
                                    "this from the cloud from the nozzle to twice this short of "
                                    "its spot")

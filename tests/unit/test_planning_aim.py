@@ -46,15 +46,17 @@ def test_tilted_axes_are_unit_at_the_tilt_and_spread_round_the_axis() -> None:
     np.testing.assert_allclose(t[:, 0] + t[:, 4], 2.0 * np.cos(np.radians(20.0)) * d, atol=1e-12)
 
 
-@pytest.mark.parametrize("max_tilt", [30.0, 0.0])
+@pytest.mark.parametrize(("max_tilt", "max_step"), [(30.0, 0.3), (0.0, 0.3), (30.0, 1e-3)])
 def test_a_point_whose_nozzle_place_is_in_an_obstacle_is_sprayed_from_beside_it(
         plan: Plan, surface: TargetSurface, chain: Chain, cfg: Config, short: SprayConfig,
-        max_tilt: float) -> None:
+        max_tilt: float, max_step: float) -> None:
     """A block round the nozzle places of three points: they are holes; re-aimed, they are
     reachable with the axis tilted (by a tried step), the nozzle at the stand-off from the same
     spot along the new axis, the jet and the nozzle clear of the block, the posture passing the
-    check and on its target. With re-aiming off (0°) nothing changes."""
-    tc = short.trajectory.model_copy(update={"clearance": True, "reaim_max_tilt_deg": max_tilt})
+    check and on its target. With re-aiming off (0°), or no posture allowed to step from its
+    neighbour's, nothing changes."""
+    tc = short.trajectory.model_copy(update={"clearance": True, "reaim_max_tilt_deg": max_tilt,
+                                             "reaim_max_step": max_step})
     P, D, S, q = plan.path.positions, plan.path.directions, plan.path.surface, plan.joints.q
     ok = plan.reachable.copy()
     holes = np.flatnonzero(ok)[[20, 21, 22]]
@@ -70,7 +72,7 @@ def test_a_point_whose_nozzle_place_is_in_an_obstacle_is_sprayed_from_beside_it(
     others = np.setdiff1d(np.arange(len(P)), holes)
     np.testing.assert_array_equal(out.q[others], q[others])
     np.testing.assert_array_equal(out.path.positions[others], P[others])
-    if max_tilt == 0.0:
+    if max_tilt == 0.0 or max_step < 0.01:
         assert not out.reachable[holes].any() and out.reason[holes[0]] == reason[holes[0]]
         return
     fixed = holes[out.reachable[holes]]
