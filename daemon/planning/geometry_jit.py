@@ -1,13 +1,14 @@
 """Compiled kernels of the planner's geometry: the surface grid's positions and normals
-(surface.py), its envelope's rank filter along the stations, the stand-off probe's per-line
-estimate (:class:`daemon.planning.surface.LocalSurface`) and the slicing's test of which points
-far from a middle plane can be left out of its nearest pairs (slicing.py).
+(surface.py), its footprint planes' moments, its envelope's rank filter along the stations, the
+stand-off probe's nearest points and per-line estimate (:class:`daemon.planning.surface.
+LocalSurface`) and the slicing's test of which points far from a middle plane can be left out of
+its nearest pairs (slicing.py).
 
 Each is one pass over cells or lines doing what the numpy code did in a dozen passes with (S, A,
 3) or (N, k) temporaries, with the same operations in the same order (sums over a line's
-neighbours excepted: they differ from numpy's pairwise sums in the last bits). Importing this
-module imports numba, so its users import it on first use (:func:`warm` compiles or loads every
-kernel).
+neighbours and the footprint moments' factoring excepted: they differ in the last bits).
+Importing this module imports numba, so its users import it on first use (:func:`warm` compiles
+or loads every kernel).
 """
 
 from __future__ import annotations
@@ -329,11 +330,89 @@ def near_bound(x: F64, near: F64, depth: F64, centre: F64, axes: F64, cell: floa
     return out
 
 
+@numba.njit(cache=True, nogil=True)
+def _smooth_axis0(x: F64, taps: F64) -> F64:
+    """scipy.ndimage.correlate1d along axis 0 with the symmetric kernel [taps[r] … taps[0] …
+    taps[r]], mode "constant" (0 outside), in its order of operations (the rows padded with
+    zeros, so that the inner loops run along the rows without a test)."""
+    n, m = x.shape
+    r = taps.shape[0] - 1
+    pad = np.zeros((n + 2 * r, m))
+    pad[r:r + n] = x
+    out = np.empty_like(x)
+    for i in range(n):
+        for j in range(m):
+            out[i, j] = x[i, j] * taps[0]
+        for t in range(1, r + 1):
+            for j in range(m):
+                out[i, j] += (pad[r + i + t, j] + pad[r + i - t, j]) * taps[t]
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _smooth_axis1(x: F64, taps: F64) -> F64:
+    """As _smooth_axis0, along axis 1 (on the transpose: the loops along rows are the fast ones)."""
+    return np.ascontiguousarray(_smooth_axis0(np.ascontiguousarray(x.T), taps).T)
+
+
+@numba.njit(cache=True, nogil=True)
+def local_plane(v: F64, weights: F64, taps: F64, lam: float) -> tuple[F64, F64, F64, F64]:
+    """surface._local_plane's weighted moments and plane per cell: (v₀ − ref or NaN, g_i, g_j,
+    total weight), ``v`` the values less their reference (0 where the weight is 0), ``taps`` the
+    Gaussian's half kernel, ``lam`` the ridge. The 2-d Gaussian is a pass along axis 0 and one
+    along axis 1 (as scipy's gaussian_filter), and a factor constant along axis 0 (the cell's j)
+    is taken out of the first pass: 14 passes for the 9 moments instead of 18."""
+    n, m = v.shape
+    ii = np.empty((n, m))
+    for i in range(n):
+        ii[i, :] = float(i)
+    jj = np.empty((n, m))
+    for j in range(m):
+        jj[:, j] = float(j)
+    w_ = weights
+    f_w = _smooth_axis0(w_, taps)
+    f_wi = _smooth_axis0(w_ * ii, taps)
+    f_wii = _smooth_axis0(w_ * ii * ii, taps)
+    f_wv = _smooth_axis0(w_ * v, taps)
+    f_wiv = _smooth_axis0(w_ * ii * v, taps)
+    w = _smooth_axis1(f_w, taps)
+    s_i = _smooth_axis1(f_wi, taps)
+    s_ii = _smooth_axis1(f_wii, taps)
+    s_v = _smooth_axis1(f_wv, taps)
+    s_iv = _smooth_axis1(f_wiv, taps)
+    s_j = _smooth_axis1(f_w * jj, taps)
+    s_jj = _smooth_axis1(f_w * jj * jj, taps)
+    s_ij = _smooth_axis1(f_wi * jj, taps)
+    s_jv = _smooth_axis1(f_wv * jj, taps)
+    floor = 1e-9 * max(w.max(), 1e-300)
+    v0 = np.empty((n, m))
+    gi = np.empty((n, m))
+    gj = np.empty((n, m))
+    for i in range(n):
+        for j in range(m):
+            ok = w[i, j] > floor
+            inv = 1.0 / w[i, j] if ok else 0.0
+            mi, mj, mv = s_i[i, j] * inv, s_j[i, j] * inv, s_v[i, j] * inv
+            cii = s_ii[i, j] * inv - mi * mi
+            cjj = s_jj[i, j] * inv - mj * mj
+            cij = s_ij[i, j] * inv - mi * mj
+            civ = s_iv[i, j] * inv - mi * mv
+            cjv = s_jv[i, j] * inv - mj * mv
+            a, b, d = cii + lam, cij, cjj + lam
+            det = a * d - b * b
+            det = det if det > 1e-12 else np.inf
+            gi[i, j] = (d * civ - b * cjv) / det
+            gj[i, j] = (a * cjv - b * civ) / det
+            v0[i, j] = mv + gi[i, j] * (i - mi) + gj[i, j] * (j - mj) if ok else np.nan
+    return v0, gi, gj, w
+
+
 def warm() -> None:
     """Compile (or load from the cache) every kernel on tiny inputs."""
     rank_along_rows(np.zeros((3, 2)), 3, 1)
     grid_geometry(np.ones((3, 3, 2, 3)), np.ones((3, 2, 2)), np.ones((2, 2)), np.ones((2, 2)),
                   np.zeros((2, 2)), np.zeros((2, 2)), 0.1, 0.1)
+    local_plane(np.zeros((3, 3)), np.ones((3, 3)), np.array([0.5, 0.25]), 0.1)
     pts = np.zeros((2, 3))
     probe_lines(np.ones((1, 3)), np.ones((1, 3)), pts, np.zeros(1, np.int64),
                 np.array([0, 2]), np.zeros(3), np.ones(3, np.int64), 0.1, 2, 0.1, 1, 0.1)

@@ -137,13 +137,27 @@ class TargetSurface:
 
     def select(self, mask: Mask) -> TargetSurface:
         """The points in ``mask``; their tunnel coordinates are carried over, not recomputed
-        (the frame's ``coords`` costs more than the rest of a section's grid)."""
+        (the frame's ``coords`` costs more than the rest of a section's grid), and the points
+        are not checked again (they were when this surface was made)."""
+        idx = np.flatnonzero(mask)
+        if idx.size == 0:
+            check_cloud(self.points[idx], "target surface")  # raises: the cloud is empty
         out = copy.copy(self)
-        object.__setattr__(out, "points", check_cloud(self.points[mask], "target surface"))
-        for name in ("normals", "steel", "station", "angle", "radius"):
+        # np.take: several times faster than a boolean index on (N, 3)
+        for name in ("points", "normals", "steel", "station", "angle", "radius"):
             value = getattr(self, name)
-            object.__setattr__(out, name, None if value is None else value[mask])
+            object.__setattr__(out, name, None if value is None else np.take(value, idx, axis=0))
         return out
+
+    def any_above(self, height: float) -> bool:
+        """Whether a point lies ``height`` or more over the floor (:attr:`height` ≥ it), looked
+        for a block of points at a time (one is found in the first block of any lining)."""
+        block = 65536
+        for start in range(0, len(self.radius), block):
+            r, a = self.radius[start:start + block], self.angle[start:start + block]
+            if (r * np.sin(a) + self.floor_depth >= height).any():
+                return True
+        return False
 
     def clearance_cloud(self) -> tuple[F64, F64]:
         """What the boom keeps clear of: the surface with its inward normals, and the obstacles
@@ -194,7 +208,7 @@ def target_region(surface: TargetSurface, start_ahead_m: float, length_m: float,
             f"no target region: stations {surface.boom_station + start_ahead_m:.2f}…"
             f"{surface.boom_station + start_ahead_m + length_m:.2f} m{why} and the cloud "
             f"({lo:.2f}…{hi:.2f} m) leave less than 0.1 m to spray")
-    if not (surface.height >= min_height_m).any():
+    if not surface.any_above(min_height_m):
         raise PlanningError(f"no target region: no lining point is {min_height_m} m above the floor")
     return Region(start, end, min_height_m)
 
@@ -271,35 +285,21 @@ def _smooth(values: F64, weights: F64, sigma_cells: float) -> tuple[F64, F64]:
 def _local_plane(values: F64, weights: F64, sigma_cells: float, ridge: float = 0.05
                  ) -> tuple[F64, F64, F64, F64]:
     """Gaussian-weighted least-squares plane v ≈ v₀ + g_i·Δi + g_j·Δj about every cell (first-
-    order normalised convolution): (v₀, g_i, g_j per cell, total weight). Unlike the weighted mean
-    it is unbiased on a sloping surface when the weights are lopsided (the edge of a shadow, a
-    dense patch beside a sparse one). ``ridge`` (× σ²) pulls the slopes of cells with one-sided
-    support towards zero."""
-    ii, jj = np.meshgrid(np.arange(values.shape[0], dtype=float),
-                         np.arange(values.shape[1], dtype=float), indexing="ij")
+    order normalised convolution; Gaussian σ ``sigma_cells``, truncated at 3σ, zero outside the
+    grid): (v₀, g_i, g_j per cell, total weight). Unlike the weighted mean it is unbiased on a
+    sloping surface when the weights are lopsided (the edge of a shadow, a dense patch beside a
+    sparse one). ``ridge`` (× σ²) pulls the slopes of cells with one-sided support towards
+    zero. Compiled (geometry_jit.local_plane): the moments' nine filters and the per-cell solve
+    in one call."""
     ref = float(np.sum(np.where(weights > 0, values * weights, 0.0)) / max(weights.sum(), 1e-12))
     v = np.where(weights > 0, values - ref, 0.0)
-
-    def g(x: F64) -> F64:
-        return gaussian_filter(x, sigma_cells, mode="constant", truncate=3.0)
-
-    w = g(weights)
-    ok = w > 1e-9 * max(float(w.max()), 1e-300)
-    inv = np.where(ok, 1.0 / np.where(ok, w, 1.0), 0.0)
-    mi, mj, mv = g(weights * ii) * inv, g(weights * jj) * inv, g(weights * v) * inv
-    cii = g(weights * ii * ii) * inv - mi * mi
-    cjj = g(weights * jj * jj) * inv - mj * mj
-    cij = g(weights * ii * jj) * inv - mi * mj
-    civ = g(weights * ii * v) * inv - mi * mv
-    cjv = g(weights * jj * v) * inv - mj * mv
-    lam = ridge * sigma_cells ** 2
-    a, b, d = cii + lam, cij, cjj + lam
-    det = a * d - b * b
-    det = np.where(det > 1e-12, det, np.inf)
-    gi = (d * civ - b * cjv) / det
-    gj = (a * cjv - b * civ) / det
-    v0 = mv + gi * (ii - mi) + gj * (jj - mj) + ref
-    return np.where(ok, v0, np.nan), gi, gj, w
+    # scipy.ndimage's Gaussian kernel (truncate 3), its centre and right half
+    radius = int(3.0 * sigma_cells + 0.5)
+    phi = np.exp(-0.5 / sigma_cells ** 2 * np.arange(-radius, radius + 1) ** 2)
+    taps = (phi / phi.sum())[radius:]
+    v0, gi, gj, w = kernels().local_plane(v, np.ascontiguousarray(weights, dtype=np.float64), taps,
+                                          ridge * sigma_cells ** 2)
+    return v0 + ref, gi, gj, w
 
 
 @dataclass(frozen=True)

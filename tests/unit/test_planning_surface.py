@@ -234,3 +234,49 @@ def test_the_compiled_grid_geometry_is_the_frames_central_differences(rock: Targ
     # the normals point into the tunnel
     centre = frame.point(stations)[:, None, :]
     assert (np.sum(nrm * (centre - pos), axis=-1) > 0).all()
+
+
+def _local_plane_reference(values: np.ndarray, weights: np.ndarray, sigma: float,
+                           ridge: float = 0.05) -> tuple[np.ndarray, ...]:
+    """The footprint plane fit by nine scipy Gaussian filters: what the compiled kernel replaced."""
+    from scipy.ndimage import gaussian_filter
+
+    ii, jj = np.meshgrid(np.arange(values.shape[0], dtype=float),
+                         np.arange(values.shape[1], dtype=float), indexing="ij")
+    ref = float(np.sum(np.where(weights > 0, values * weights, 0.0)) / max(weights.sum(), 1e-12))
+    v = np.where(weights > 0, values - ref, 0.0)
+
+    def g(x: np.ndarray) -> np.ndarray:
+        return gaussian_filter(x, sigma, mode="constant", truncate=3.0)
+
+    w = g(weights)
+    ok = w > 1e-9 * max(float(w.max()), 1e-300)
+    inv = np.where(ok, 1.0 / np.where(ok, w, 1.0), 0.0)
+    mi, mj, mv = g(weights * ii) * inv, g(weights * jj) * inv, g(weights * v) * inv
+    cii, cjj = g(weights * ii * ii) * inv - mi * mi, g(weights * jj * jj) * inv - mj * mj
+    cij = g(weights * ii * jj) * inv - mi * mj
+    civ, cjv = g(weights * ii * v) * inv - mi * mv, g(weights * jj * v) * inv - mj * mv
+    a, b, d = cii + ridge * sigma ** 2, cij, cjj + ridge * sigma ** 2
+    det = a * d - b * b
+    det = np.where(det > 1e-12, det, np.inf)
+    gi, gj = (d * civ - b * cjv) / det, (a * cjv - b * civ) / det
+    return np.where(ok, mv + gi * (ii - mi) + gj * (jj - mj) + ref, np.nan), gi, gj, w
+
+
+@pytest.mark.parametrize("sigma", [0.7, 3.06])
+def test_the_compiled_footprint_plane_is_scipys_normalised_convolution(sigma: float) -> None:
+    """The footprint planes (value, slopes, weight) of the compiled moments are those of scipy's
+    Gaussian filters, on a sloping, noisy field with empty cells, an empty block (no plane: NaN)
+    and cells of half weight, to within rounding."""
+    from daemon.planning.surface import _local_plane
+
+    rng = np.random.default_rng(31)
+    ii, jj = np.meshgrid(np.arange(40.0), np.arange(70.0), indexing="ij")
+    values = 5.5 + 0.01 * ii - 0.004 * jj + rng.normal(0.0, 0.01, ii.shape)
+    weights = np.where(rng.random(ii.shape) < 0.2, 0.0, np.where(rng.random(ii.shape) < 0.3, 0.5, 1.0))
+    weights[5:25, 30:60] = 0.0
+    got, expected = _local_plane(values, weights, sigma), _local_plane_reference(values, weights, sigma)
+    assert np.array_equal(np.isnan(got[0]), np.isnan(expected[0])) and np.isnan(got[0]).any()
+    for g, e in zip(got, expected, strict=True):
+        f = np.isfinite(e)
+        assert np.allclose(g[f], e[f], rtol=1e-9, atol=1e-12)
