@@ -311,9 +311,11 @@ def plan_geometry(surface: TargetSurface, cfg: SprayConfig, required: Required |
     return Geometry(region, spacing, sigma_n, local_surface, grid, mask, req, path)
 
 
-def plan_schedule(geo: Geometry, cfg: SprayConfig, deficits_only: bool) -> Schedule:
+def plan_schedule(geo: Geometry, cfg: SprayConfig, deficits_only: bool, cos_inc: F64 | float = 1.0) -> Schedule:
     """Passes and the speed asked at every path point for the required thickness under its
-    footprint (its largest value within 2σ: the nozzle lays what the thickest need there asks)."""
+    footprint (its largest value within 2σ: the nozzle lays what the thickest need there asks).
+    ``cos_inc``: the cosine of each point's spray axis to the normal of ``geo``'s path (a
+    re-aimed point's rebound is more)."""
     pc, dep, grid, path = cfg.path, cfg.deposition, geo.grid, geo.path
     s_pt, th_pt, _ = grid.frame.coords(path.surface)
     footprint = int(np.ceil(2.0 * geo.sigma_n / pc.grid_cell_m))
@@ -321,7 +323,7 @@ def plan_schedule(geo: Geometry, cfg: SprayConfig, deficits_only: bool) -> Sched
     req_pt = Required(grid.stations, grid.angles, req_fp).at(s_pt, lining_angle(th_pt))
     fallback = 0.0 if deficits_only else float(np.nanmedian(geo.required_mm))
     req_pt = np.where(np.isfinite(req_pt) & (req_pt > 0), req_pt, fallback)
-    keep_share = retained(dep, -path.directions)
+    keep_share = retained(dep, -path.directions, cos_inc)
     return schedule(dep, geo.spacing, np.maximum(req_pt, 1e-3), keep_share,
                     cfg.timing.nozzle_speed_m_s)
 
@@ -456,6 +458,9 @@ def plan_spray(surface: TargetSurface, solver: IKSolver, cfg: SprayConfig,
     else:
         aimed = reaim(solver, obstacles, geo.path, joints.q, reachable, list(reason), cfg.trajectory,
                       cfg.path.standoff_m)
+        if (aimed.tilt_deg > 0).any():
+            # the nozzle slower where it is tilted, for the rebound the tilt adds
+            sched = plan_schedule(geo, cfg, required is not None, np.cos(np.radians(aimed.tilt_deg)))
         geo = replace(geo, path=aimed.path)
         joints = replace(joints, q=aimed.q)
         reachable, reason, tilt = aimed.reachable, np.array(aimed.reason, dtype=object), aimed.tilt_deg

@@ -200,6 +200,9 @@ def test_postures_too_close_to_an_obstacle_become_holes_with_a_reason(
     np.testing.assert_array_equal(aimed.path.surface, plan.path.surface)
     normal = aimed.tilt_deg == 0
     np.testing.assert_array_equal(aimed.path.positions[normal], plan.path.positions[normal])
+    # slower where tilted (more rebounds), as asked elsewhere
+    assert np.all(aimed.schedule.speed[40:43] < plan.schedule.speed[40:43])
+    np.testing.assert_allclose(aimed.schedule.speed[normal], plan.schedule.speed[normal])
     p = plan_spray(_with_extra(surface, extra), solver,
                    spray(short, trajectory={"clearance": True, "reaim_max_tilt_deg": 0.0}))
     # every point is either reachable or says why not
