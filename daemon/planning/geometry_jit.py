@@ -111,16 +111,22 @@ def grid_geometry(frames: F64, trig: F64, r_pos: F64, r_fit: F64, g_s: F64, g_a:
 
 
 @numba.njit(cache=True, nogil=True)
-def _cell_points(keys: I64, key: int) -> int:
-    """Index of ``key`` in the sorted ``keys``, −1 if absent."""
+def _run(points: F64, keys: I64, starts: I64, key_lo: int, key_hi: int, x: F64, best_d2: F64,
+         best: I64) -> None:
+    """The points of the cells key_lo … key_hi (one column of cells: contiguous in ``points``)
+    offered to the k nearest so far."""
     lo, hi = 0, keys.shape[0]
     while lo < hi:
         mid = (lo + hi) // 2
-        if keys[mid] < key:
+        if keys[mid] < key_lo:
             lo = mid + 1
         else:
             hi = mid
-    return lo if lo < keys.shape[0] and keys[lo] == key else -1
+    end = lo
+    while end < keys.shape[0] and keys[end] <= key_hi:
+        end += 1
+    if end > lo:
+        _take(points, starts[lo], starts[end], x, best_d2, best)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -143,12 +149,13 @@ def _take(points: F64, first: int, last: int, x: F64, best_d2: F64, best: I64) -
 def _nearest(points: F64, keys: I64, starts: I64, lo: F64, dims: I64, cell: float, x: F64,
              within: float, best_d2: F64, best: I64) -> None:
     """The k nearest (k = len(best)) of ``points`` (sorted by cell, see LocalSurface) to x, given
-    that at least k lie ``within`` this distance (inf: not known): the cells in rings around x's
-    that can hold a point nearer than the k-th found so far, until none outside the rings can
-    (exact: a k-d tree's neighbours, ties aside); all points once the rings are 8 cells out."""
-    c = np.empty(3, dtype=np.int64)
-    for a in range(3):
-        c[a] = math.floor((x[a] - lo[a]) / cell)
+    that at least k lie ``within`` this distance (inf: not known): cubes of cells growing around
+    x's until the k-th nearest found is nearer than any cell outside (exact: a k-d tree's
+    neighbours, ties aside); in each column of cells only the run that can hold a point nearer
+    than the k-th found so far; all points once the cube is 8 cells out."""
+    c0 = math.floor((x[0] - lo[0]) / cell)
+    c1 = math.floor((x[1] - lo[1]) / cell)
+    c2 = math.floor((x[2] - lo[2]) / cell)
     for attempt in range(2):
         # a margin on the bound: a point just on it is one of the k
         best_d2[:] = (within * (1.0 + 1e-9)) ** 2 if attempt == 0 else np.inf
@@ -159,36 +166,42 @@ def _nearest(points: F64, keys: I64, starts: I64, lo: F64, dims: I64, cell: floa
                 _take(points, 0, points.shape[0], x, best_d2, best)
                 return
             for di in range(-rho, rho + 1):
-                i = c[0] + di
+                i = c0 + di
                 if i < 0 or i >= dims[0]:
                     continue
                 gi = max(lo[0] + i * cell - x[0], x[0] - lo[0] - (i + 1) * cell, 0.0) ** 2
+                if gi >= best_d2[-1]:
+                    continue
                 for dj in range(-rho, rho + 1):
-                    j = c[1] + dj
+                    j = c1 + dj
                     if j < 0 or j >= dims[1]:
                         continue
                     gj = gi + max(lo[1] + j * cell - x[1], x[1] - lo[1] - (j + 1) * cell, 0.0) ** 2
                     if gj >= best_d2[-1]:
                         continue
-                    step = 1 if abs(di) == rho or abs(dj) == rho else 2 * rho
-                    for dk in range(-rho, rho + 1, step):
-                        kk = c[2] + dk
-                        if kk < 0 or kk >= dims[2]:
-                            continue
-                        g = gj + max(lo[2] + kk * cell - x[2], x[2] - lo[2] - (kk + 1) * cell,
-                                     0.0) ** 2
-                        if g >= best_d2[-1]:
-                            continue
-                        q = _cell_points(keys, (i * dims[1] + j) * dims[2] + kk)
-                        if q >= 0:
-                            _take(points, starts[q], starts[q + 1], x, best_d2, best)
+                    k_lo, k_hi = max(c2 - rho, 0), min(c2 + rho, dims[2] - 1)
+                    if best_d2[-1] < np.inf:
+                        half = math.sqrt(best_d2[-1] - gj)
+                        k_lo = max(k_lo, math.floor((x[2] - half - lo[2]) / cell))
+                        k_hi = min(k_hi, math.floor((x[2] + half - lo[2]) / cell))
+                    base = (i * dims[1] + j) * dims[2]
+                    if abs(di) == rho or abs(dj) == rho:
+                        if k_lo <= k_hi:
+                            _run(points, keys, starts, base + k_lo, base + k_hi, x, best_d2, best)
+                    else:
+                        # the column's inner cells were searched in the smaller cubes
+                        if k_lo <= c2 - rho:
+                            _run(points, keys, starts, base + c2 - rho, base + c2 - rho, x,
+                                 best_d2, best)
+                        if k_hi >= c2 + rho:
+                            _run(points, keys, starts, base + c2 + rho, base + c2 + rho, x,
+                                 best_d2, best)
             # nothing outside the searched cube is nearer than its nearest face
-            reach = np.inf
-            covered = True
-            for a in range(3):
-                reach = min(reach, x[a] - (lo[a] + (c[a] - rho) * cell),
-                            lo[a] + (c[a] + rho + 1) * cell - x[a])
-                covered = covered and c[a] - rho <= 0 and c[a] + rho >= dims[a] - 1
+            reach = min(x[0] - (lo[0] + (c0 - rho) * cell), lo[0] + (c0 + rho + 1) * cell - x[0],
+                        x[1] - (lo[1] + (c1 - rho) * cell), lo[1] + (c1 + rho + 1) * cell - x[1],
+                        x[2] - (lo[2] + (c2 - rho) * cell), lo[2] + (c2 + rho + 1) * cell - x[2])
+            covered = (c0 - rho <= 0 and c0 + rho >= dims[0] - 1 and c1 - rho <= 0
+                       and c1 + rho >= dims[1] - 1 and c2 - rho <= 0 and c2 + rho >= dims[2] - 1)
             if covered or (reach > 0 and best_d2[-1] <= reach * reach):
                 break
         if best[-1] >= 0:
@@ -211,8 +224,15 @@ def _estimate(points: F64, x: F64, d: F64, best_d2: F64, best: I64, sigma: float
         low = min(low, lateral2[q])
     sigma2 = sigma * sigma
     if min_points > 0:
-        part = np.sort(lateral2)
-        sigma2 = max(sigma2, part[min_points - 1])
+        # the min_points-th smallest: a partial selection sort into w (filled again below)
+        w[:] = lateral2
+        for q in range(min_points):
+            low_q = q
+            for p in range(q + 1, k):
+                if w[p] < w[low_q]:
+                    low_q = p
+            w[q], w[low_q] = w[low_q], w[q]
+        sigma2 = max(sigma2, w[min_points - 1])
     total = 0.0
     moment = 0.0
     for q in range(k):
