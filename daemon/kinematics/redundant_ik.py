@@ -39,9 +39,9 @@ _STALL_WINDOW = 25
 _PLANE_MOVE = 2.0  # compiled clearance goal: a sample this far (× margin) from its look-up looks again
 _CLEAR_PATIENCE = 15  # clearance-goal iterations without a millimetre's gain before it gives up
 _PARALLEL_TARGETS = 500  # a compiled batch gets a thread per this many targets, up to _WORKERS
-# a round of the clearance goal (an iteration or a few per target, each with the link samples'
-# gradient) gets a thread per this many targets
-_PARALLEL_CLEAR_TARGETS = 200
+# a round of the clearance goal (the rock looked up for every link sample, then an iteration or a
+# few per target) gets a thread per this many targets
+_PARALLEL_CLEAR_TARGETS = 100
 _WORKERS = max(1, min(4, os.cpu_count() or 1))
 
 
@@ -331,25 +331,26 @@ class RedundantIK:
                          _PLANE_MOVE * clearance.margin], dtype=float)
         seg = np.ascontiguousarray(clearance.seg, dtype=np.int64)
         frac = np.ascontiguousarray(clearance.frac, dtype=float)
+
+        def advance(rows: NDArray[np.int64]) -> None:
+            """The targets ``rows`` looked up and advanced until they stop (done, or a sample's
+            plane is stale); the kernel reads the planes in the (S, A, 3) layout they come in."""
+            ref, foot, nrm = (np.ascontiguousarray(a, dtype=float) for a in clearance.planes(q[rows]))
+            rj.iterate(P, X, seed_c, q, done, iters, window, best, since, perr, aerr, fresh, end, rows,
+                       0, foot, nrm, ref, goal, seg, frac, jl, links, par, jt, c, ci)
+
         for _ in range(end):  # each round advances every active target by at least one iteration
             act = np.flatnonzero(~done & (iters < end))
             if act.size == 0:
                 break
-            # (S, A, 3), read by the kernel as they are
-            ref, foot, nrm = (np.ascontiguousarray(a, dtype=float) for a in clearance.planes(q[act]))
-
-            def advance(ab: tuple[int, int], act: NDArray[np.int64] = act, planes: tuple[F64, F64, F64]
-                        = (foot, nrm, ref)) -> None:
-                rj.iterate(P, X, seed_c, q, done, iters, window, best, since, perr, aerr, fresh, end,
-                           act[ab[0]:ab[1]], ab[0], *planes, goal, seg, frac, jl, links, par, jt, c, ci)
-
-            # the kernel releases the GIL: the targets of a large round advance on several threads
-            # (each writes only its own rows of the state)
+            # the rock look-ups (the k-d tree's queries) and the kernel release the GIL: the
+            # targets of a large round are looked up and advanced on several threads (each
+            # writes only its own rows of the state)
             parts = _split(act.size, _PARALLEL_CLEAR_TARGETS)
             if len(parts) == 1:
-                advance(parts[0])
+                advance(act)
             else:
-                list(_pool().map(advance, parts))
+                list(_pool().map(advance, [act[lo:hi] for lo, hi in parts]))
         none3 = np.zeros((0, 0, 3))
         rj.iterate(P, X, seed_c, q, done, iters, window, best, since, perr, aerr, fresh,
                    cfg.max_iterations, np.flatnonzero(~done), 0, none3, none3, none3, np.zeros(0),
