@@ -9,8 +9,9 @@ surface point, at the same stand-off. For each hole, tilts of ``reaim_step_deg``
 are tried at ``reaim_azimuths`` azimuths round the normal; a candidate is kept where the nozzle
 keeps ``nozzle_clearance_m`` from the cloud, the jet from the nozzle to within
 ``jet_clearance_m``·2 of the surface keeps ``jet_clearance_m`` from it (nothing between the
-nozzle and its spot), the redundant IK with the clearance goal converges, the posture passes the
-clearance check, and no joint steps more than ``reaim_max_step`` of its range from the
+nozzle and its spot), the IK converges (least motion from the nearest reachable point's posture,
+or where that leaves a link too near, the redundant solver with the clearance goal), the posture
+passes the clearance check, and no joint steps more than ``reaim_max_step`` of its range from the
 neighbour's posture it was solved from (another posture family would swing there and back). Per
 hole the least tilt wins, and of those the posture nearest its neighbour's (continuity). The
 deposition model then accounts for the tilt (rebound grows with the incidence angle), so the
@@ -98,13 +99,25 @@ def reaim(solver: IKSolver, obstacles: Obstacles, path: SprayPath, q: F64, reach
         idx = left[h]
         near = good[np.argmin(np.abs(idx[:, None] - good[None, :]), axis=1)]
         seed = q[near]
-        res = solver.redundant.solve(nozzle[h, a], d[h, a], seed, clearance=goal)
+        # least motion from the neighbour's posture first (no clearance goal: its look-ups are
+        # most of the cost), the clearance goal only for those whose links that leaves too near
+        res = solver.polish.solve(nozzle[h, a], d[h, a], seed)
         sol = chain.clip(res.q)
-        far = np.max(np.abs(sol - seed) / chain.range, axis=1)
-        # a posture of another family than its neighbour's is a long swing there and back
-        win = res.converged & (far <= cfg.reaim_max_step)
+        win = res.converged.copy()
         if win.any():
             win[win] = obstacles.check(chain, sol[win])[0]
+        redo = np.flatnonzero(~win)
+        if redo.size:
+            res = solver.redundant.solve(nozzle[h[redo], a[redo]], d[h[redo], a[redo]], seed[redo],
+                                         clearance=goal)
+            again = res.converged.copy()
+            if again.any():
+                again[again] = obstacles.check(chain, chain.clip(res.q[again]))[0]
+            sol[redo[again]] = chain.clip(res.q[again])
+            win[redo[again]] = True
+        far = np.max(np.abs(sol - seed) / chain.range, axis=1)
+        # a posture of another family than its neighbour's is a long swing there and back
+        win &= far <= cfg.reaim_max_step
         if not win.any():
             continue
         # per hole: the posture nearest its neighbour's
