@@ -68,28 +68,43 @@ class _Side:
         return out
 
 
+def _beyond_unsure(x: _Side, y: _Side, plane_axes: F64) -> NDArray[np.int64]:
+    """The points of x beyond its near ones that can be in a pair with a point of y beyond its
+    near ones: the two are at least x's depth + y.cut apart, so not where a near point of y is
+    nearer than that (geometry_jit.near_bound: the near y nearest the plane in x's cell of the
+    plane and the cells around it)."""
+    beyond = np.ones(len(x.points), dtype=bool)
+    beyond[x.near] = False
+    idx = np.flatnonzero(beyond)
+    ruled_out = kernels().near_bound(x.points[idx], y.points[y.near], y.depth[y.near],
+                                     plane_axes[0], plane_axes[1:], _NEAR_M, _REACH,
+                                     y.cut + x.depth[idx])
+    return idx[~ruled_out]
+
+
 def _mutual(a: _Side, b: _Side, plane_axes: F64) -> NDArray[np.int64]:
     """For every point of slice a, the index of its nearest point in b where that pair is mutually
     nearest, −1 elsewhere; ``plane_axes`` (3, 3): the plane's centre and two in-plane axes.
 
     The near points' nearest neighbours are searched. A point of a beyond the near ones is in a
-    pair only with a near b whose nearest it is, or with a b beyond them, at least its depth +
-    b.cut away: it is searched unless a near b is nearer than that (geometry_jit.near_bound:
-    the near b nearest the plane in its cell of the plane and the cells around it)."""
+    pair with a near b only if it is that b's nearest; with a b beyond them only if neither is
+    ruled out by a near point of the other slice (_beyond_unsure): the fewer of those left on
+    either side are searched (a beside a hole in b, or b beside one in a)."""
     ab = np.full(len(a.points), -1, dtype=np.int64)
     ba = np.full(len(b.points), -1, dtype=np.int64)
     ab[a.near] = b.nearest(a.points[a.near], a.depth[a.near])
     ba[b.near] = a.nearest(b.points[b.near], b.depth[b.near])
-    beyond = np.ones(len(a.points), dtype=bool)
-    beyond[a.near] = False
     search = np.zeros(len(a.points), dtype=bool)
     search[ba[b.near]] = True
-    search &= beyond
-    unsure = np.flatnonzero(beyond & ~search)
-    ruled_out = kernels().near_bound(a.points[unsure], b.points[b.near], b.depth[b.near],
-                                  plane_axes[0], plane_axes[1:], _NEAR_M, _REACH,
-                                  b.cut + a.depth[unsure])
-    search[unsure[~ruled_out]] = True
+    search[a.near] = False
+    unsure_a, unsure_b = _beyond_unsure(a, b, plane_axes), _beyond_unsure(b, a, plane_axes)
+    if len(unsure_a) and len(unsure_b):
+        if len(unsure_b) < len(unsure_a):
+            ba[unsure_b] = a.nearest(b.points[unsure_b], np.full(len(unsure_b), -np.inf))
+            search[ba[unsure_b]] = True
+        else:
+            search[unsure_a] = True
+    search[a.near] = False
     found = np.flatnonzero(search)
     ab[found] = b.nearest(a.points[found], np.full(len(found), -np.inf))
     known = np.flatnonzero(ab >= 0)
