@@ -42,6 +42,10 @@ from daemon.planning.settings import TrajectoryConfig
 from daemon.planning.surface import F64, TunnelFrame, lining_angle
 
 _CLEARANCE_BUFFER = 1.25
+# behind a cloud point: its offset against the point's inward normal, as a share of the distance,
+# from _BEHIND_FROM (not behind) to _BEHIND_TO (behind); and the last share of the search bound
+# over which being behind fades out
+_BEHIND_FROM, _BEHIND_TO, _BEHIND_FADE = 0.6, 0.8, 0.3
 
 
 @dataclass
@@ -143,20 +147,27 @@ class Obstacles:
         return np.minimum(d[:, -1], self.bound), low, sampler.seg[worst]
 
     def _gaps(self, x: F64) -> tuple[F64, F64]:
-        """Points x (K, 3): the distance to the cloud (inf beyond the bound) and the signed gap
-        (−distance where the point lies behind its nearest cloud point: mostly against that
-        point's inward normal), capped at the bound."""
+        """Points x (K, 3): the distance d to the cloud (inf beyond the bound) and the signed gap,
+        capped at the bound: −d where the point lies behind its nearest cloud point (its offset
+        from it against that point's inward normal, at least 0.8 d), +d where it does not (at
+        most 0.6 d), and in between, and between 70 % of the search bound and the bound, the gap
+        goes over from one to the other in proportion. (A sign that flipped at one angle and at
+        the bound made slivers a few millimetres wide where a point 0.4–0.5 m from the duct
+        counted as behind it; a move looked at posture by posture, 5 cm of link travel apart,
+        stepped over them. Gradual, they are as wide as the move is long.)"""
         d, idx = self.rock.nearest(x)
         near = np.isfinite(d)
-        signed = np.full(len(x), np.inf)
-        signed[near] = self.rock.offsets(x[near], idx[near])
-        behind = near & (signed < 0) & (-signed >= 0.7 * d)
-        return d, np.minimum(np.where(behind, -d, d), self.bound)
+        into = np.zeros(len(x))  # the offset against the normal, as a share of the distance
+        into[near] = -self.rock.offsets(x[near], idx[near]) / np.maximum(d[near], 1e-12)
+        cone = np.clip((into - _BEHIND_FROM) / (_BEHIND_TO - _BEHIND_FROM), 0.0, 1.0)
+        depth = np.clip((self.bound - np.where(near, d, self.bound)) / (_BEHIND_FADE * self.bound), 0.0, 1.0)
+        return d, np.minimum(d * (1.0 - 2.0 * cone * depth), self.bound)
 
     def _between(self, pts: F64, d: F64, low: F64) -> tuple[NDArray[np.int64], F64]:
         """The links between their samples, where they pass near the cloud: for postures' samples
         pts (N, S, 3) at distances d (N, S), each posture's smallest gap on the pieces between
-        consecutive samples (inf where none was looked at) and that piece (its first sample).
+        consecutive samples (inf where none was looked at; the distance to the cloud, not signed)
+        and that piece (its first sample).
 
         A point of a piece of length ℓ is within ℓ/2 of an end, so it keeps at least the nearer
         end's distance less ℓ/2 from every cloud point: a piece whose ends are both farther than
@@ -183,7 +194,10 @@ class Obstacles:
         k = np.arange(len(piece)) - np.repeat(np.cumsum(m - 1) - (m - 1), m - 1) + 1
         f = (k / m[piece])[:, None]
         pa, pb = a[rows, cols][piece], b[rows, cols][piece]
-        _, g = self._gaps(pa + f * (pb - pa))
+        # their distance only: whether a point lies behind the rock is the samples' to say (at
+        # points that depend on how near the ends are it would come and go with the posture,
+        # and a move looked at posture by posture would step over it)
+        g = np.minimum(self.rock.nearest(pa + f * (pb - pa))[0], self.bound)
         order = np.lexsort((g, rows[piece]))
         first = order[np.searchsorted(rows[piece][order], np.unique(rows))]
         out[rows[piece][first]] = g[first]
@@ -305,8 +319,12 @@ def solve_joints(solver: IKSolver, path: SprayPath, frame: TunnelFrame, cfg: Tra
             gap = clear.path_gap(q)
             # a target the nozzle itself cannot reach clear of the cloud (under the duct, beside
             # a person) is a hole whatever the links do: no posture is searched for it
-            fixable = obstacles.rock.nearest(P)[0] >= cfg.nozzle_clearance_m
-            near = np.flatnonzero(ok & fixable & (gap < clear.margin))
+            # (looked up only where a posture comes nearer than the margin: _clear_from_neighbours
+            # reads it where the gap is below the link clearance, which those include)
+            cand = np.flatnonzero(ok & (gap < clear.margin))
+            fixable = np.ones(n, dtype=bool)
+            fixable[cand] = obstacles.rock.nearest(P[cand])[0] >= cfg.nozzle_clearance_m
+            near = cand[fixable[cand]]
             if near.size:
                 q[near], gap[near] = solver.clear_path(P[near], D[near], q[near], clear, gap[near])
             q = _clear_from_neighbours(solver, P, D, q, chunks, clear, cfg.link_clearance_m, gap=gap,

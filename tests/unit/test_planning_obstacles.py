@@ -48,3 +48,24 @@ def test_a_cable_across_a_link_between_two_samples_fails_the_check(cfg: Config, 
     assert true - 1e-6 <= gap[0] <= np.hypot(true, 0.5 * tc.link_piece_m) + 1e-9
     coarse = Obstacles(cable, normals, tc.model_copy(update={"link_piece_m": float(ell[k]) + 0.01}))
     assert coarse.check(chain, q)[0][0]
+
+
+def test_the_gap_of_a_point_passing_behind_the_rock_and_out_of_the_bound_has_no_jumps(cfg: Config) -> None:
+    """A point moved in 1 mm steps past a rock point (normal up): from in front of it, round
+    its side, under it (behind: the gap goes negative) and on out past the search bound. Its
+    gap changes gradually everywhere (no step larger than a few mm), is −distance well behind,
+    +distance in front, and the bound beyond it."""
+    tc = cfg.spray.trajectory
+    obst = Obstacles(np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]]), tc)
+    # a half circle of radius 0.3 m from above the point round to below it, then straight down
+    angle = np.linspace(0.0, np.pi, 943)
+    arc = 0.3 * np.column_stack([np.sin(angle), np.zeros_like(angle), np.cos(angle)])
+    down = np.column_stack([np.zeros(400), np.zeros(400), -0.3 - 0.001 * np.arange(1, 401)])
+    x = np.vstack([arc, down])
+    d, gap = obst._gaps(x)
+    step = np.linalg.norm(np.diff(x, axis=0), axis=1)
+    assert step.max() < 0.0011
+    assert np.max(np.abs(np.diff(gap))) < 12 * 0.0011
+    np.testing.assert_allclose(gap[0], 0.3)  # straight above: in front
+    np.testing.assert_allclose(gap[len(arc) - 1], -0.3)  # straight below: behind
+    assert np.isinf(d[-1]) and gap[-1] == obst.bound  # beyond the bound: clear

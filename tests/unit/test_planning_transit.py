@@ -197,11 +197,11 @@ def test_the_approach_never_costs_points(chain: Chain, short: SprayConfig) -> No
 
 
 def test_every_posture_of_a_leg_is_looked_at(chain: Chain, short: SprayConfig) -> None:
-    """One rock point with its normal up, 0.49 m above the nozzle tip at the middle posture of a
+    """One rock point with its normal up, 0.3 m above the nozzle tip at the middle posture of a
     slew: only the postures near the middle lie behind it; the leg is found sweeping (a bubble
     certification from the clear postures either side had passed it)."""
     a, b, _ = _slew_through_block(chain, short)
-    above = chain.nozzle(0.5 * (a + b))[0] + np.array([0.0, 0.0, 0.49])
+    above = chain.nozzle(0.5 * (a + b))[0] + np.array([0.0, 0.0, 0.3])
     obst = Obstacles(above[None], np.array([[0.0, 0.0, 1.0]]), short.trajectory)
     assert leg_clearance(obst, chain, a[None], b[None])[0][0] < short.trajectory.link_clearance_m
 
