@@ -51,6 +51,7 @@ from daemon.planning.surface import (
     SurfaceGrid,
     TargetSurface,
     build_grid,
+    kernels,
     lining_angle,
     target_region,
 )
@@ -375,10 +376,11 @@ def lay_layer(geo: Geometry, sched: Schedule, q: F64, reachable: NDArray[np.bool
 
 
 def warm_planner(solver: IKSolver, dep: DepositionConfig) -> None:
-    """Load the planner's compiled kernels now (the IK's, see IKSolver.warm, and the
-    deposition's): their first use in a process loads them from numba's cache or, after an
+    """Load the planner's compiled kernels now (the IK's, see IKSolver.warm, the geometry's and
+    the deposition's): their first use in a process loads them from numba's cache or, after an
     install, compiles them (seconds), which a plan should not pay."""
     solver.warm()
+    kernels().warm()  # the grid's and the stand-off probe's
     one = Samples(np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]]), np.ones(1))
     deposit(one, np.array([[0.0, 0.0, 1.0]]), np.array([[0.0, 0.0, -1.0]]), dep, 1.0)
 

@@ -169,9 +169,9 @@ def test_the_compiled_kernel_sums_every_pair_within_the_cut_off(cfg: Config, nar
         deposit(bad, cells, normals, dep, 1.0)
 
 
-def test_warm_planner_loads_the_deposition_kernel(cfg: Config, chain: Chain,
-                                                  monkeypatch: pytest.MonkeyPatch) -> None:
-    from daemon.planning import deposition_jit
+def test_warm_planner_loads_the_deposition_and_geometry_kernels(cfg: Config, chain: Chain,
+                                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    from daemon.planning import deposition_jit, geometry_jit
     from daemon.planning.plan import warm_planner
 
     called: list[int] = []
@@ -181,6 +181,9 @@ def test_warm_planner_loads_the_deposition_kernel(cfg: Config, chain: Chain,
         called.append(len(args[0]))
         return lay(*args)
 
+    warmed: list[bool] = []
+    geometry_warm = geometry_jit.warm
     monkeypatch.setattr(deposition_jit, "lay", spy)
+    monkeypatch.setattr(geometry_jit, "warm", lambda: warmed.append(True) or geometry_warm())
     warm_planner(IKSolver(chain, cfg.machine.ik), cfg.spray.deposition)
-    assert called
+    assert called and warmed == [True]
