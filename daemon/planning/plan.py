@@ -4,9 +4,11 @@ predicted thickness map out.
 ``plan_spray`` = ``plan_geometry`` (the target region; the arc spacing from the deposition model;
 the surface grid; the paper's spray points on the middle planes; the arcs and the serpentine
 pass) → ``plan_schedule`` (the required thickness under every point, the passes and the nozzle
-speeds that lay it) → joints for every point and the clearance check → the motion between the
-points routed and checked (``_routed``: transits for the long moves, detours round what they would
-sweep, the executed spline between them looked at; daemon/planning/transit.py) → ``lay_layer``
+speeds that lay it) → joints for every point and the clearance check → the holes re-aimed
+round obstacles where a tilted spray axis reaches them (daemon/planning/aim.py; the schedule
+slowed there for the rebound) → the motion between the points routed and checked (``_routed``:
+transits for the long moves, detours round what they would sweep, the executed spline between
+them looked at; daemon/planning/transit.py) → ``lay_layer``
 (the time parameterisation, the deposition with the spray off along transits and holes, and the
 statistics over the target). Each step is reported to the optional ``on_step`` hook, which the
 shell uses to time them; the core reads no clock.
