@@ -174,10 +174,10 @@ class Obstacles:
         1.5 link clearances plus ℓ/2 stays clear of anything a check compares (the link
         clearance, with a posture sampling's slack: at most 1.42 of it), and is not looked at;
         nor is one that could not come nearer than the posture's smallest gap so far, ``low``.
-        The others are looked
-        up at points at most ``link_piece_m`` apart along them, like samples: a thin object (a
-        cable, a bolt) across a link between two samples, at L from it, is then at most
-        √(L² + (link_piece_m / 2)²) from a point looked at (0.103 m for L = 0.1 m at 0.05 m)."""
+        The others are looked up at points at most ``link_piece_m`` apart along them: a thin
+        object (a cable, a bolt) across a link between two samples, at L from it, is then at
+        most √(L² + (link_piece_m / 2)²) from a point looked at (0.103 m for L = 0.1 m at
+        0.05 m)."""
         n = len(pts)
         a, b = pts[:, :-1], pts[:, 1:]
         ell = np.linalg.norm(b - a, axis=2)
