@@ -173,7 +173,7 @@ class Service:
         try:
             await asyncio.to_thread(warm_planner, IKSolver(self.chain, self.cfg.machine.ik),
                                     self.cfg.spray.deposition)
-            self.events.add("info", "state", f"planner's compiled IK and deposition kernels ready in "
+            self.events.add("info", "state", f"planner's compiled IK, geometry and deposition kernels ready in "
                             f"{time.monotonic() - t0:.1f} s (compiled on the first start after an "
                             "install, then loaded from their cache)")
         except Exception as exc:  # the planner loads them on first use instead

@@ -239,7 +239,7 @@ def main() -> None:
     # process: the daemon does that at start-up, so it is timed apart from planning
     t0 = time.perf_counter()
     warm_planner(solver, sc.deposition)
-    print(f"compiled IK and deposition kernels ready in {time.perf_counter() - t0:.2f} s (first use "
+    print(f"compiled IK, geometry and deposition kernels ready in {time.perf_counter() - t0:.2f} s (first use "
           f"in this process, as the daemon does at start-up; not in the planning times below)")
     plan, timer, totals = timed_plan(surf, solver, sc)
     ref = report_plan("true rock (3.1 cm samples)", plan, world, chain, normals, timer, False, tol, totals,
