@@ -404,6 +404,7 @@ def _routed(geo: Geometry, sched: Schedule, cfg: SprayConfig, chain: Chain, obst
     tc = cfg.trajectory
     detours = Detours(chain, obstacles)
     also: set[tuple[int, int]] = set()
+    seen: dict[bytes, F64] = {}  # the spline pieces looked at, by shape (see sweeping_pieces)
     for _ in range(_PIECE_ROUNDS + 1):
         transits, ok, why = route_transits(detours, q, reachable, reason, tc.max_joint_step,
                                            cfg.timing.limit_fraction, seed, also)
@@ -413,7 +414,7 @@ def _routed(geo: Geometry, sched: Schedule, cfg: SprayConfig, chain: Chain, obst
         timing = time_path(geo.path.positions, qq, _asked(geo, sched, cfg), chain.max_speed,
                            chain.max_accel, cfg.timing, transits)
         traj, where = pass_trajectory(geo.path.positions, timing.times, qq, [t for t in transits if t.start >= 0])
-        left = sweeping_pieces(obstacles, chain, traj, where, ok, transits)
+        left = sweeping_pieces(obstacles, chain, traj, where, ok, transits, seen)
         run = np.flatnonzero(ok)
         # a piece at a hole belongs to the move between the reachable points either side of it
         new = {(int(run[np.searchsorted(run, m.start, side="right") - 1]), int(run[np.searchsorted(run, m.end)]))

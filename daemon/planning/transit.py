@@ -167,7 +167,8 @@ def leg_clearance(obstacles: Obstacles, chain: Chain, qa: F64, qb: F64, step_sha
 
 
 def sweeping_pieces(obstacles: Obstacles, chain: Chain, traj: JointTrajectory, where: NDArray[np.int64],
-                    reachable: NDArray[np.bool_], transits: Sequence[Transit]) -> list[SweepingMove]:
+                    reachable: NDArray[np.bool_], transits: Sequence[Transit],
+                    seen: dict[bytes, F64] | None = None) -> list[SweepingMove]:
     """The pieces of a pass's executed trajectory (``traj``, its knots' path indices ``where``;
     :func:`daemon.planning.timing.pass_trajectory`) between consecutive path points, other than
     the transits' legs (looked at already), that would come within the clearance, looked at at
@@ -175,7 +176,9 @@ def sweeping_pieces(obstacles: Obstacles, chain: Chain, traj: JointTrajectory, w
     path without ``reachable`` joints, which the spline crosses on bridged joints), every piece
     along which a link point travels more than ``spline_check_travel_m``, and a shorter piece
     where an end keeps less than the link clearance plus that travel (the rest stay farther from
-    everything than they can move)."""
+    everything than they can move). ``seen``: the pieces looked at before (by their shape: the
+    ends' joints and velocities × duration, to 1e-9), whose margins are taken from it, not looked
+    at again; the routing's later rounds change the spline only round the new transits."""
     legs = {(t.start, t.end) for t in transits if len(t.q) == 2}
     a, b = where[:-1], where[1:]
     spline = (a >= 0) & (b >= 0) & np.array([(int(x), int(y)) not in legs for x, y in zip(a, b, strict=True)],
@@ -193,13 +196,26 @@ def sweeping_pieces(obstacles: Obstacles, chain: Chain, traj: JointTrajectory, w
     look = np.flatnonzero(hole | long | short)
     if look.size == 0:
         return []
-    t0, dt = traj.times[look], np.diff(traj.times)[look]
+    memo = {} if seen is None else seen
+    dt_all = np.diff(traj.times)
+    slope = np.asarray(traj.spline(traj.times, 1)) # a cubic Hermite piece is its ends and their slopes
+    span = dt_all[look, None]
+    shape = np.round(np.hstack([traj.q[look], traj.q[look + 1], slope[look] * span, slope[look + 1] * span]), 9)
+    keys = [row.tobytes() for row in shape]
+    new = np.array([k not in memo for k in keys], dtype=bool)
+    if new.any():
+        fresh = look[new]
+        t0, dt = traj.times[fresh], dt_all[fresh]
 
-    def at(w: NDArray[np.int64], f: F64) -> F64:
-        return np.asarray(traj.spline(t0[w] + f * dt[w]))
+        def at(w: NDArray[np.int64], f: F64) -> F64:
+            return np.asarray(traj.spline(t0[w] + f * dt[w]))
 
-    which, f = _sweep_postures(chain, at, np.full(len(look), 2), c.sweep_step_share * c.link_clearance_m)
-    worst, tip, gap, link = _worst(obstacles, chain, which, f, at(which, f), len(look), c.sweep_step_share)
+        which, f = _sweep_postures(chain, at, np.full(len(fresh), 2), c.sweep_step_share * c.link_clearance_m)
+        got = np.column_stack(_worst(obstacles, chain, which, f, at(which, f), len(fresh), c.sweep_step_share))
+        for k, row in zip((k for k, n in zip(keys, new, strict=True) if n), got, strict=True):
+            memo[k] = row
+    table = np.array([memo[k] for k in keys])
+    worst, tip, gap, link = table[:, 0], table[:, 1], table[:, 2], table[:, 3].astype(np.int64)
     out = []
     for g in np.flatnonzero(worst < obstacles.cfg.link_clearance_m):
         i, j = int(a[look[g]]), int(b[look[g]])

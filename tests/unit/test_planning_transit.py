@@ -183,6 +183,15 @@ def test_a_hole_the_spline_crosses_through_an_obstacle_is_found(chain: Chain, sh
     assert all(m.closest_m < cfg.link_clearance_m for m in found)
     far = Obstacles(block + 30.0, np.tile([0.0, 0.0, -1.0], (len(block), 1)), cfg)
     assert sweeping_pieces(far, chain, traj, where, ok, []) == []
+    # pieces remembered by their shape: the same answer, and a second look needs no look-up
+    seen: dict[bytes, np.ndarray] = {}
+    assert sweeping_pieces(obst, chain, traj, where, ok, [], seen) == found and seen
+    fresh = Obstacles(block, np.tile([0.0, 0.0, -1.0], (len(block), 1)), cfg)
+    looked: list[int] = []
+    original = fresh._look_up
+    fresh._look_up = lambda c, qq: looked.append(len(qq)) or original(c, qq)  # type: ignore[method-assign]
+    assert sweeping_pieces(fresh, chain, traj, where, ok, [], seen) == found
+    assert sum(looked) <= len(traj.q)  # the knots only (to pick the short pieces), no piece's postures
 
 
 def test_the_approach_never_costs_points(chain: Chain, short: SprayConfig) -> None:
