@@ -198,7 +198,7 @@ def sweeping_pieces(obstacles: Obstacles, chain: Chain, traj: JointTrajectory, w
         return []
     memo = {} if seen is None else seen
     dt_all = np.diff(traj.times)
-    slope = np.asarray(traj.spline(traj.times, 1)) # a cubic Hermite piece is its ends and their slopes
+    slope = np.asarray(traj.spline(traj.times, 1))  # a cubic Hermite piece: its ends and their slopes
     span = dt_all[look, None]
     shape = np.round(np.hstack([traj.q[look], traj.q[look + 1], slope[look] * span, slope[look + 1] * span]), 9)
     keys = [row.tobytes() for row in shape]
