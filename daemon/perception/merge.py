@@ -20,6 +20,7 @@ from daemon.perception.settings import MergeConfig
 from daemon.perception.voxel import downsample
 
 F64 = NDArray[np.float64]
+_DIGITS = 12  # the ICP correction's rounding (m, and unitless rotation entries)
 
 
 def _cloud(points: F64, voxel: float, normals: bool) -> Any:
@@ -45,7 +46,11 @@ def icp_refine(source: F64, target: F64, cfg: MergeConfig) -> F64:
     local = np.asarray(reg.transformation)
     shift, back = np.eye(4), np.eye(4)
     shift[:3, 3], back[:3, 3] = -origin, origin
-    return back @ local @ shift
+    # Open3D sums the correspondences on several threads, in an order that changes from run to
+    # run: the same scans gave corrections differing by 1e-17, and downstream plans that differed
+    # (the planner's choices are discrete). Rounded far below anything measurable, the same scans
+    # merge the same way every time.
+    return np.round(back @ local @ shift, _DIGITS)
 
 
 def merge_scans(clouds: list[F64], cfg: MergeConfig) -> tuple[F64, list[F64]]:

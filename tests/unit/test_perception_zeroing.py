@@ -75,6 +75,11 @@ def test_merging_refines_a_wrong_pose_by_icp(cfg: Config, two_scans) -> None:  #
     before = np.linalg.norm(base2 - truth, axis=1).mean()
     after = np.linalg.norm(fixed - truth, axis=1).mean()
     assert before > 0.05 and after < 0.3 * before
+    # the same scans merge the same way every time (Open3D's threaded sums rounded away)
+    np.testing.assert_array_equal(corr, np.round(corr, 12))
+    again, (_, corr2) = merge_scans([base1, base2], cfg.perception.merge)
+    np.testing.assert_array_equal(corr2, corr)
+    np.testing.assert_array_equal(again, merged)
 
 
 def test_scans_that_do_not_overlap_cannot_calibrate(cfg: Config, chain: Chain,
