@@ -54,6 +54,17 @@ def unit(v: ArrayLike) -> F64:
     return x / np.where(n > 0, n, 1.0)
 
 
+def least_per_group(groups: ArrayLike, values: ArrayLike) -> NDArray[np.int64]:
+    """For each group present in ``groups`` (K,), in increasing order, the index of its smallest
+    value (the first such index where several are equal)."""
+    g = np.asarray(groups)
+    order = np.lexsort((np.asarray(values), g))
+    sorted_g = g[order]
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = sorted_g[1:] != sorted_g[:-1]
+    return order[first]
+
+
 def roll_reference(x: ArrayLike) -> tuple[F64, F64]:
     """Two unit vectors e1, e2 perpendicular to the axis x, e1 horizontal (e1 = ẑ × x normalised,
     or ŷ where x is vertical), e2 = x × e1. Roll angle 0 puts the nozzle's y axis on e1."""

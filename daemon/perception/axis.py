@@ -28,7 +28,7 @@ from dataclasses import replace
 import numpy as np
 from numpy.typing import NDArray
 
-from daemon.kinematics.geometry import unit
+from daemon.kinematics.geometry import least_per_group, unit
 from daemon.perception.centreline import AxisError, Centreline, fit_offsets, reference_frame
 from daemon.perception.design import DesignProfile
 from daemon.perception.profile import angle_bin, fit_section
@@ -126,11 +126,7 @@ def straight_axis(points: F64, weights: F64, direction: F64, design: DesignProfi
 
 def outermost(bins: NDArray[np.int64], radius: F64) -> NDArray[np.int64]:
     """Index of the largest radius in each bin."""
-    order = np.lexsort((-radius, bins))
-    b = bins[order]
-    first = np.ones(len(b), dtype=bool)
-    first[1:] = b[1:] != b[:-1]
-    return order[first]
+    return least_per_group(bins, -radius)
 
 
 def slice_centres(points: F64, weights: F64, line: Centreline, design: DesignProfile,

@@ -25,7 +25,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from daemon.kinematics.geometry import unit
+from daemon.kinematics.geometry import least_per_group, unit
 from daemon.kinematics.solve import IKSolver
 from daemon.planning.path import SprayPath
 from daemon.planning.settings import TrajectoryConfig
@@ -121,8 +121,7 @@ def reaim(solver: IKSolver, obstacles: Obstacles, path: SprayPath, q: F64, reach
         if not win.any():
             continue
         # per hole: the posture nearest its neighbour's
-        order = np.lexsort((np.where(win, far, np.inf), h))
-        first = order[np.searchsorted(h[order], np.unique(h[win]))]
+        first = least_per_group(h, np.where(win, far, np.inf))
         first = first[win[first]]
         i = idx[first]
         q[i], ok[i] = sol[first], True

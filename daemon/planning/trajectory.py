@@ -36,6 +36,7 @@ from numpy.typing import NDArray
 
 from daemon.kinematics.chain import Chain
 from daemon.kinematics.clearance import Clearance, LinkSampler, RockCloud
+from daemon.kinematics.geometry import least_per_group
 from daemon.kinematics.solve import IKSolver
 from daemon.planning.path import SprayPath
 from daemon.planning.settings import TrajectoryConfig
@@ -198,8 +199,7 @@ class Obstacles:
         # points that depend on how near the ends are it would come and go with the posture,
         # and a move looked at posture by posture would step over it)
         g = np.minimum(self.rock.nearest(pa + f * (pb - pa))[0], self.bound)
-        order = np.lexsort((g, rows[piece]))
-        first = order[np.searchsorted(rows[piece][order], np.unique(rows))]
+        first = least_per_group(rows[piece], g)
         out[rows[piece][first]] = g[first]
         which[rows[piece][first]] = cols[piece][first]
         return which, out

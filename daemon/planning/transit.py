@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 from daemon.control.trajectory import JointTrajectory, rest_to_rest_s
 from daemon.kinematics.chain import Chain
 from daemon.kinematics.clearance import LinkSampler
+from daemon.kinematics.geometry import least_per_group
 from daemon.planning.surface import F64
 from daemon.planning.trajectory import Obstacles, link_gap
 
@@ -132,8 +133,7 @@ def _worst(obstacles: Obstacles, chain: Chain, which: NDArray[np.int64], f: F64,
     between = (f > 0.0) & (f < 1.0)
     slack = np.where(between, c.link_clearance_m * (np.sqrt(1.0 + 0.25 * share ** 2) - 1.0), 0.0)
     worst = np.minimum(tip - (c.nozzle_clearance_m - c.link_clearance_m), gap) - slack
-    order = np.lexsort((worst, which))
-    pick = order[np.searchsorted(which[order], np.arange(moves))]
+    pick = least_per_group(which, worst)  # every move has postures: one per move, in order
     return worst[pick], tip[pick], gap[pick], link[pick]
 
 
