@@ -6,7 +6,9 @@ the surface grid; the paper's spray points on the middle planes; the arcs and th
 pass) → ``plan_schedule`` (the required thickness under every point, the passes and the nozzle
 speeds that lay it) → joints for every point and the clearance check → the holes re-aimed
 round obstacles where a tilted spray axis reaches them (daemon/planning/aim.py; the schedule
-slowed there for the rebound) → the motion between the points routed and checked (``_routed``:
+slowed there for the rebound) → reconfigurations mid-arc taken out where one side's posture
+branch can be carried across (daemon/planning/branches.py) → the motion between the points
+routed and checked (``_routed``:
 transits for the long moves, detours round what they would sweep, the executed spline between
 them looked at; daemon/planning/transit.py) → ``lay_layer``
 (the time parameterisation, the deposition with the spray off along transits and holes, and the
@@ -31,6 +33,7 @@ from scipy.ndimage import maximum_filter
 from daemon.kinematics.chain import Chain
 from daemon.kinematics.solve import IKSolver
 from daemon.planning.aim import reaim
+from daemon.planning.branches import one_branch
 from daemon.planning.deposition import (
     Samples,
     Schedule,
@@ -458,6 +461,11 @@ def plan_spray(surface: TargetSurface, solver: IKSolver, cfg: SprayConfig,
     tilt = np.zeros(len(geo.path))
     if obstacles is None:
         step("aim")
+        joints = replace(joints, q=one_branch(solver, None, geo.path.arc, geo.path.positions,
+                                              geo.path.directions, joints.q, reachable,
+                                              cfg.trajectory.max_joint_step, _asked(geo, sched, cfg),
+                                              solver.chain.max_speed * cfg.timing.limit_fraction).q)
+        step("branches")
         transits = plan_transits(None, solver.chain, joints.q, reachable, cfg.trajectory.max_joint_step,
                                  cfg.timing.limit_fraction, seed)
     else:
@@ -470,6 +478,11 @@ def plan_spray(surface: TargetSurface, solver: IKSolver, cfg: SprayConfig,
         joints = replace(joints, q=aimed.q)
         reachable, reason, tilt = aimed.reachable, np.array(aimed.reason, dtype=object), aimed.tilt_deg
         step("aim")
+        joints = replace(joints, q=one_branch(solver, obstacles, geo.path.arc, geo.path.positions,
+                                              geo.path.directions, joints.q, reachable,
+                                              cfg.trajectory.max_joint_step, _asked(geo, sched, cfg),
+                                              solver.chain.max_speed * cfg.timing.limit_fraction).q)
+        step("branches")
         transits, reachable, why, unrouted, timed = _routed(geo, sched, cfg, solver.chain, obstacles,
                                                             joints.q, reachable, list(reason), seed)
         reason = np.array(why, dtype=object)

@@ -56,8 +56,8 @@ from daemon.service.settings import JobsConfig
 from drivers.lidar.scan import Scan
 
 # the planner's steps in the order plan_spray reports them (for the progress bar)
-PLAN_STEPS = ("grid", "slicing", "path", "schedule", "ik", "clearance", "aim", "routing", "timing",
-              "deposition")
+PLAN_STEPS = ("grid", "slicing", "path", "schedule", "ik", "clearance", "aim", "branches", "routing",
+              "timing", "deposition")
 
 
 class JobError(ValueError):

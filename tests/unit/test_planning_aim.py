@@ -90,3 +90,31 @@ def test_a_point_whose_nozzle_place_is_in_an_obstacle_is_sprayed_from_beside_it(
     assert np.max(np.linalg.norm(tip - newp, axis=1)) < 0.01
     assert np.min(np.sum(axis * newd, axis=1)) > np.cos(np.radians(1.0))
     assert all(out.reason[i] is None for i in fixed)
+
+
+def test_a_run_of_holes_is_re_aimed_gradually_from_its_ends(
+        plan: Plan, surface: TargetSurface, chain: Chain, cfg: Config, short: SprayConfig) -> None:
+    """A block round the nozzle places of six points in a row: re-aimed, the run is filled in
+    order from a reachable point beside it, each hole from the posture before it, so inside the
+    run no joint steps more than max_joint_step of its range (no long move, which would stop the
+    spray; re-aiming each hole on its own from its nearest reachable point stepped up to 0.28 of
+    a range here). Only onto the run's ends may the aim swing, by at most reaim_max_step."""
+    tc = short.trajectory.model_copy(update={"clearance": True})
+    P, q = plan.path.positions, plan.joints.q
+    ok = plan.reachable.copy()
+    run = np.flatnonzero(ok)[20:26]
+    assert np.all(np.diff(run) == 1) and len(set(plan.path.arc[run[0] - 1:run[-1] + 2])) == 1
+    block = cube(P[run], 0.1, 7)
+    cloud, normals = surface.clearance_cloud()
+    obst = Obstacles(np.vstack([cloud, block]), np.vstack([normals, np.tile([0.0, 0.0, -1.0], (len(block), 1))]), tc)
+    assert not obst.check(chain, q[run])[0].any()
+    ok[run] = False
+    reason: list[str | None] = ["clearance: the nozzle is in the block" if i in run else r
+                                for i, r in enumerate(plan.reason)]
+    out = reaim(IKSolver(chain, cfg.machine.ik), obst, plan.path, q, ok, reason, tc, plan.standoff_m)
+    assert out.reachable[run].all() and np.all(out.tilt_deg[run] > 0)
+    span = np.arange(run[0] - 1, run[-1] + 2)
+    steps = np.max(np.abs(np.diff(out.q[span], axis=0)) / chain.range, axis=1)
+    assert steps[1:-1].max() <= tc.max_joint_step, steps
+    assert steps.max() <= tc.reaim_max_step, steps
+    assert obst.check(chain, out.q[run])[0].all()
