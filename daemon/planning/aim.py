@@ -76,8 +76,8 @@ def tilted(directions: F64, tilt: float, azimuths: int) -> F64:
 
 def reaim(solver: IKSolver, obstacles: Obstacles, path: SprayPath, q: F64, reachable: NDArray[np.bool_],
           reason: list[str | None], cfg: TrajectoryConfig, standoff: float) -> Reaimed:
-    """Re-aim the holes of a pass (see the module docstring); points that stay holes keep their
-    reason."""
+    """Re-aim the holes of a pass (see the module docstring); a point that stays a hole keeps its
+    reason, and is told why re-aiming did not help: no aim leans clear, or no posture holds one."""
     n = len(path)
     q = np.array(q, dtype=float, copy=True)
     ok = np.array(reachable, dtype=bool, copy=True)
@@ -97,6 +97,13 @@ def reaim(solver: IKSolver, obstacles: Obstacles, path: SprayPath, q: F64, reach
         if not _each(solver, obstacles, path, aims, state, cfg.reaim_max_step):
             break
         _grow(solver, obstacles, path, aims, state, smooth)
+    for i in np.flatnonzero((aims.slot >= 0) & ~ok):
+        clear = int(np.count_nonzero(aims.fit[aims.slot[i]]))
+        why[i] = (f"{why[i] or 'unreachable'}; re-aimed up to {cfg.reaim_max_tilt_deg:g}°: "
+                  + (f"no aim keeps the nozzle {cfg.nozzle_clearance_m:g} m and the jet "
+                     f"{cfg.jet_clearance_m:g} m from the cloud" if clear == 0 else
+                     f"{clear} aims are clear, no posture holds one clear of the cloud near its "
+                     f"neighbours' postures"))
     return Reaimed(replace(path, positions=pos, directions=dirs), q, ok, why, tilt_deg)
 
 

@@ -172,15 +172,20 @@ def report_plan(name: str, plan: Plan, world: World, chain: Chain, normals: True
     print(f"  predicted layer mean {st.mean_mm:.1f} mm, CV {st.cv * 100:.2f} % (target ≤ 10 %), "
           f"within ±{tolerance_mm:.0f} mm {st.within_tolerance * 100:.1f} %, {st.m3_per_m:.2f} m³/m")
     # steps the boom makes inside an arc: between consecutive reachable points (the trajectory
-    # runs through those) on the same arc, not on a link between arcs
+    # runs through those) on the same arc, not on a link between arcs; those between neighbouring
+    # path points (a reconfiguration along a continuous stretch) apart from those across holes
+    # (the way round an obstacle the boom cannot spray past)
     run = np.flatnonzero(plan.reachable)
     q, arc = plan.joints.q[run], plan.path.arc[run]
     rel = np.max(np.abs(np.diff(q, axis=0)) / chain.range, axis=1)
-    inside = (arc[1:] == arc[:-1]) & (arc[1:] >= 0)
-    jumps = np.unique(arc[1:][inside & (rel > traj.max_joint_step)])
+    inside = (arc[1:] == arc[:-1]) & (arc[1:] >= 0) & (rel > traj.max_joint_step)
+    adjacent = np.diff(run) == 1
+    jumps = np.unique(arc[1:][inside])
     print(f"  arcs with a joint step of more than {traj.max_joint_step * 100:.0f} % of a range inside them "
           f"(a reconfiguration mid-arc): {len(jumps)} of {len(plan.path.arcs)}"
-          + (f" (arcs {', '.join(str(int(a)) for a in jumps)})" if len(jumps) else ""))
+          + (f" (arcs {', '.join(str(int(a)) for a in jumps)})" if len(jumps) else "")
+          + f"; such steps {int(inside.sum())}: {int((inside & adjacent).sum())} between neighbouring points, "
+          f"{int((inside & ~adjacent).sum())} across holes")
     closest = (f" (closest {min(m.closest_m for m in plan.sweeping):.2f} m)" if plan.sweeping else "")
     detours = [t for t in plan.transits if len(t.q) > 2]
     program = SprayProgram.from_plan(plan, chain)
@@ -206,7 +211,11 @@ def report_plan(name: str, plan: Plan, world: World, chain: Chain, normals: True
                 ": " + r.split(":")[1].split(" is ")[0].strip() if r.startswith("clearance") else "")
             why[key] = why.get(key, 0) + 1
     if why:
-        print("  holes: " + ", ".join(f"{k} {v}" for k, v in sorted(why.items(), key=lambda x: -x[1])))
+        leaning = sum("no aim keeps" in (r or "") for r in plan.reason)
+        print("  holes: " + ", ".join(f"{k} {v}" for k, v in sorted(why.items(), key=lambda x: -x[1]))
+              + f"; {leaning} of them with no aim within the tilt limit whose nozzle and jet are clear "
+              f"(behind or inside an obstacle), {sum(why.values()) - leaning} where aims are clear but no "
+              f"posture holds one")
     return {"reach": float(plan.reachable.mean()), "cv": st.cv, "time": min(totals)}
 
 

@@ -72,8 +72,15 @@ def test_a_point_whose_nozzle_place_is_in_an_obstacle_is_sprayed_from_beside_it(
     others = np.setdiff1d(np.arange(len(P)), holes)
     np.testing.assert_array_equal(out.q[others], q[others])
     np.testing.assert_array_equal(out.path.positions[others], P[others])
-    if max_tilt == 0.0 or max_step < 0.01:
+    if max_tilt == 0.0:
         assert not out.reachable[holes].any() and out.reason[holes[0]] == reason[holes[0]]
+        return
+    if max_step < 0.01:
+        # aims lean clear of the block, but no posture may step to one: the reason says so
+        assert not out.reachable[holes].any()
+        why = out.reason[holes[0]]
+        assert why is not None and why.startswith(str(reason[holes[0]]) + "; re-aimed up to 30°: ")
+        assert "aims are clear, no posture holds one" in why
         return
     fixed = holes[out.reachable[holes]]
     assert len(fixed) >= 2
@@ -118,3 +125,23 @@ def test_a_run_of_holes_is_re_aimed_gradually_from_its_ends(
     assert steps[1:-1].max() <= tc.max_joint_step, steps
     assert steps.max() <= tc.reaim_max_step, steps
     assert obst.check(chain, out.q[run])[0].all()
+
+
+def test_a_hole_no_aim_leans_clear_of_says_so(plan: Plan, surface: TargetSurface, chain: Chain,
+                                             cfg: Config, short: SprayConfig) -> None:
+    """A block so large round a point's spot that every aim within the tilt limit has its nozzle
+    or its jet in it: the point stays a hole, and its reason says that no aim is clear."""
+    tc = short.trajectory.model_copy(update={"clearance": True})
+    P, S, q = plan.path.positions, plan.path.surface, plan.joints.q
+    ok = plan.reachable.copy()
+    hole = int(np.flatnonzero(ok)[20])
+    block = cube((P[hole] + S[hole]) / 2.0, 0.6, 13)
+    cloud, normals = surface.clearance_cloud()
+    obst = Obstacles(np.vstack([cloud, block]), np.vstack([normals, np.tile([0.0, 0.0, -1.0], (len(block), 1))]), tc)
+    ok[hole] = False
+    reason: list[str | None] = ["clearance: the nozzle is in the block" if i == hole else r
+                                for i, r in enumerate(plan.reason)]
+    out = reaim(IKSolver(chain, cfg.machine.ik), obst, plan.path, q, ok, reason, tc, plan.standoff_m)
+    assert not out.reachable[hole]
+    assert out.reason[hole] == ("clearance: the nozzle is in the block; re-aimed up to 30°: no aim keeps "
+                                "the nozzle 0.3 m and the jet 0.15 m from the cloud")
