@@ -102,7 +102,7 @@ def reaim(solver: IKSolver, obstacles: Obstacles, path: SprayPath, q: F64, reach
         why[i] = (f"{why[i] or 'unreachable'}; re-aimed up to {cfg.reaim_max_tilt_deg:g}°: "
                   + (f"no aim keeps the nozzle {cfg.nozzle_clearance_m:g} m and the jet "
                      f"{cfg.jet_clearance_m:g} m from the cloud" if clear == 0 else
-                     f"{clear} aims are clear, no posture holds one clear of the cloud near its "
+                     f"{clear} aims are clear, no posture reaches one clear of the cloud near its "
                      f"neighbours' postures"))
     return Reaimed(replace(path, positions=pos, directions=dirs), q, ok, why, tilt_deg)
 

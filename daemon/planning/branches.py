@@ -41,10 +41,6 @@ class Branches:
     left: int
 
 
-def _jumps(rel_step: F64, limit: float) -> NDArray[np.int64]:
-    return np.flatnonzero(rel_step > limit)
-
-
 def one_branch(solver: IKSolver, obstacles: Obstacles | None, arc: NDArray[np.int64], positions: F64,
                directions: F64, q: F64, reachable: NDArray[np.bool_], max_step: float,
                asked: F64, max_speed: F64) -> Branches:
@@ -64,11 +60,11 @@ def one_branch(solver: IKSolver, obstacles: Obstacles | None, arc: NDArray[np.in
         stuck: set[int] = set()
         for _ in range(_ROUNDS):
             rel = np.max(np.abs(np.diff(out[r], axis=0)) / chain.range, axis=1)
-            jumps = [int(k) for k in _jumps(rel, max_step) if int(r[k]) not in stuck]
+            every = np.flatnonzero(rel > max_step)
+            jumps = [int(k) for k in every if int(r[k]) not in stuck]
             if not jumps:
                 break
             k = jumps[0]
-            every = _jumps(rel, max_step)
             before, after = every[every < k], every[every > k]
             lo = int(before[-1]) + 1 if before.size else 0
             hi = int(after[0]) if after.size else r.size - 1
@@ -78,11 +74,12 @@ def one_branch(solver: IKSolver, obstacles: Obstacles | None, arc: NDArray[np.in
             for seg, frm in sides:
                 new = _carry(solver, obstacles, positions[seg], directions[seg], out[frm], max_step)
                 rows = np.concatenate([[frm], seg])
-                if new is not None and (_pace(positions[rows], np.vstack([out[frm][None], new]),
-                                              asked[rows], max_speed)
-                                        <= _pace(positions[seg], out[seg], asked[seg], max_speed)
-                                        + _pace(positions[rows[:2]], out[[frm, frm]], asked[rows[:2]],
-                                                max_speed)):
+                # the jump itself runs as a transit: in the old plan its step counts at the
+                # speed asked, in the new one it is an ordinary step
+                was = (_pace(positions[seg], out[seg], asked[seg], max_speed)
+                       + _pace(positions[rows[:2]], out[[frm, frm]], asked[rows[:2]], max_speed))
+                if new is not None and _pace(positions[rows], np.vstack([out[frm][None], new]),
+                                             asked[rows], max_speed) <= was:
                     out[seg] = new
                     removed += 1
                     break

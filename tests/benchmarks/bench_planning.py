@@ -215,7 +215,7 @@ def report_plan(name: str, plan: Plan, world: World, chain: Chain, normals: True
         print("  holes: " + ", ".join(f"{k} {v}" for k, v in sorted(why.items(), key=lambda x: -x[1]))
               + f"; {leaning} of them with no aim within the tilt limit whose nozzle and jet are clear "
               f"(behind or inside an obstacle), {sum(why.values()) - leaning} where aims are clear but no "
-              f"posture holds one")
+              f"posture reaches one")
     return {"reach": float(plan.reachable.mean()), "cv": st.cv, "time": min(totals)}
 
 

@@ -80,7 +80,7 @@ def test_a_point_whose_nozzle_place_is_in_an_obstacle_is_sprayed_from_beside_it(
         assert not out.reachable[holes].any()
         why = out.reason[holes[0]]
         assert why is not None and why.startswith(str(reason[holes[0]]) + "; re-aimed up to 30°: ")
-        assert "aims are clear, no posture holds one" in why
+        assert "aims are clear, no posture reaches one" in why
         return
     fixed = holes[out.reachable[holes]]
     assert len(fixed) >= 2
