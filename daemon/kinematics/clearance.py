@@ -13,7 +13,10 @@ task's null space: the nozzle stays on its target while the boom bends away from
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -23,11 +26,13 @@ from scipy.spatial import cKDTree
 from daemon.kinematics.chain import F64, REVOLUTE, Chain
 
 _CELL_M = 0.1  # cell of the occupancy grid that answers "no rock within the bound"
-_PARALLEL_QUERIES = 4000  # more candidate queries than this go on two threads (fewer: starting the
-# threads costs more than the second core gains, measured at 1000–2000 candidates)
+_PARALLEL_QUERIES = 1000  # more candidates than this go on two threads (fewer: handing half to the
+# other thread costs more than the second core gains)
 _GRID_PAD_M = 1.5  # the grid reaches at least this far beyond the rock
-_LEAF = 32  # k-d tree leaf size: a bounded query that finds nothing within its bound (most that pass
-# the grid screen) visits fewer nodes in larger leaves (16k queries: 0.14 s at 16, 0.10 s at 32)
+_SEARCH_CELLS = 3  # cells of the nearest-point search per search bound (a candidate query of a
+# plan's link samples on a one-scan cloud: 1.6–1.9 µs at 2.5–3, 2.5 at 1.5 and at 5, 4 at 8)
+_MAX_CELLS = 2_000_000  # at most this many search cells (16 MB of offsets)
+_LEAF = 32  # k-d tree leaf size (the tree is only built for callers that ask for it)
 
 
 def _screen() -> Callable[..., NDArray[np.int64]]:
@@ -36,6 +41,26 @@ def _screen() -> Callable[..., NDArray[np.int64]]:
     from daemon.kinematics.clearance_jit import near_points
 
     return near_points
+
+
+def _search() -> Callable[..., None]:
+    """The compiled nearest-point search (clearance_jit.py), imported on first use."""
+    from daemon.kinematics.clearance_jit import nearest_in_columns
+
+    return nearest_in_columns
+
+
+_pool_lock = threading.Lock()
+_pool_obj: ThreadPoolExecutor | None = None
+
+
+def _pool() -> ThreadPoolExecutor:
+    """The second thread of a large batch's search (the caller's thread is the first)."""
+    global _pool_obj
+    with _pool_lock:
+        if _pool_obj is None:
+            _pool_obj = ThreadPoolExecutor(max_workers=1, thread_name_prefix="rock")
+        return _pool_obj
 
 
 def _dilate() -> Callable[..., NDArray[np.bool_]]:
@@ -56,12 +81,14 @@ def _ball_reach(bound: float) -> NDArray[np.int64]:
 
 
 def warm_kernels(chain: Chain) -> None:
-    """Load the compiled screen and link samples now (see IKSolver.warm)."""
+    """Load the compiled screen, search and link samples now (see IKSolver.warm)."""
     _screen()(np.zeros((1, 3)), np.zeros(3), 1.0, np.zeros(3, dtype=np.int64),
               np.zeros(3, dtype=np.int64), np.zeros(1, dtype=bool))
     _dilate()(np.full((1, 3), 2, dtype=np.int64), np.full(3, 5, dtype=np.int64), _ball_reach(_CELL_M))
     one = np.zeros((1, 3))
-    Clearance(chain, RockCloud(one, np.array([[0.0, 0.0, 1.0]]), 0.1, 0.5), 0.1)._samples(chain.mid[None])
+    rock = RockCloud(one, np.array([[0.0, 0.0, 1.0]]), 0.1, 0.5)
+    rock.nearest(one)
+    Clearance(chain, rock, 0.1)._samples(chain.mid[None])
 
 
 class RockCloud:
@@ -81,6 +108,12 @@ class RockCloud:
     and a box, 165 k with 0.1 m cells and the ball, of which 124 k have rock within the bound.)
     ``grid``: the occupancy grid (origin, shape, occupied cells, padding) of a cloud these points
     are a subset of (a superset's cells screen a subset as well), instead of computing one.
+
+    The queries the screen passes search the points sorted into cells of a third of the bound
+    (compiled, clearance_jit.nearest_in_columns): columns of cells along z, nearest first, each
+    one run of points, until the next column is farther than the nearest point found. It answers
+    what the k-d tree's bounded query did (``tree``, still built for callers that ask), 2–4×
+    faster a candidate on a plan's link samples (tests/benchmarks/bench_clearance_queries.py).
     """
 
     def __init__(self, points: ArrayLike, normals: ArrayLike, voxel_m: float, bound_m: float,
@@ -101,9 +134,10 @@ class RockCloud:
         _, first = np.unique((cell[:, 0] * span[1] + cell[:, 1]) * span[2] + cell[:, 2], return_index=True)
         self.points = pts[first]
         self.normals = nrm[first] / np.linalg.norm(nrm[first], axis=1, keepdims=True)
-        # the sliding-midpoint rule builds in half the time of a median split, queries as fast
-        self.tree = cKDTree(self.points, leafsize=_LEAF, balanced_tree=False)
         self.bound = float(bound_m)
+        if not (np.isfinite(self.bound) and self.bound > 0.0):
+            raise ValueError(f"the rock's search bound must be positive and finite, got {bound_m}")
+        self._cells()
         reach = _ball_reach(self.bound)
         if grid is None or grid[3] <= len(reach):
             # padding beyond the reach keeps the grid's border cells never near; a point outside
@@ -124,6 +158,39 @@ class RockCloud:
                                  dtype=np.int64)
         self._last = np.array(self.near.shape, dtype=np.int64) - 1
 
+    def _cells(self) -> None:
+        """The search's cells (a third of the bound, larger where the cloud would need more than
+        _MAX_CELLS of them): the points sorted by cell, x major and z minor, the first point of
+        each cell, and the columns of cells (dx, dy) within the bound of a query's cell, nearest
+        first by a lower bound on the squared distance to them."""
+        base = self.points.min(axis=0)
+        span = self.points.max(axis=0) - base
+        h = self.bound / _SEARCH_CELLS
+        while np.prod(np.floor(span / h) + 1) > _MAX_CELLS:
+            h *= 1.25
+        dims = np.floor(span / h).astype(np.int64) + 1
+        cells = np.minimum(np.floor((self.points - base) / h).astype(np.int64), dims - 1)
+        flat = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
+        order = np.argsort(flat, kind="stable")
+        start = np.zeros(int(np.prod(dims)) + 1, dtype=np.int64)
+        np.cumsum(np.bincount(flat, minlength=len(start) - 1), out=start[1:])
+        r = int(np.floor(self.bound / h)) + 1
+        off = np.stack(np.meshgrid(np.arange(-r, r + 1), np.arange(-r, r + 1), indexing="ij"), -1).reshape(-1, 2)
+        # a cell |d| cells away along an axis is at least |d| − 1 cells away from anywhere in the
+        # query's cell; shrunk by 1e-9 against rounding
+        key = np.sum(np.maximum(np.abs(off) - 1, 0) ** 2, axis=1) * h * h * (1.0 - 1e-9)
+        keep = np.flatnonzero(key < self.bound ** 2)
+        keep = keep[np.argsort(key[keep], kind="stable")]
+        self._search_args = (base, h, dims, start,
+                             np.ascontiguousarray(self.points[order]), order.astype(np.int64),
+                             np.ascontiguousarray(off[keep]), key[keep], self.bound ** 2)
+
+    @cached_property
+    def tree(self) -> cKDTree:
+        """A k-d tree of the points, built on first use (the queries here do not use it)."""
+        # the sliding-midpoint rule builds in half the time of a median split, queries as fast
+        return cKDTree(self.points, leafsize=_LEAF, balanced_tree=False)
+
     def subset(self, voxel_m: float, bound_m: float) -> RockCloud:
         """The same rock thinned to ``voxel_m`` with another search bound, sharing the occupancy grid."""
         return RockCloud(self.points, self.normals, voxel_m, bound_m, self.grid)
@@ -135,17 +202,29 @@ class RockCloud:
 
     def nearest(self, x: F64) -> tuple[F64, NDArray[np.int64]]:
         """Distance (K,) to the nearest rock point of points x (K, 3), inf beyond the bound, and
-        its index (len(points) where beyond)."""
+        its index (len(points) where beyond): the same as a k-d tree's bounded query (the
+        distance to rounding; of points tied for the nearest, any one)."""
+        x = np.ascontiguousarray(x, dtype=float)
         d = np.full(len(x), np.inf)
         idx = np.full(len(x), len(self.points), dtype=np.int64)
         # a point outside the grid is clipped into its padding, which is never near
-        cand = _screen()(np.ascontiguousarray(x, dtype=float), self.origin, 1.0 / _CELL_M,
-                         self._last, self._strides, self._near_flat)
-        if cand.size:
+        cand = _screen()(x, self.origin, 1.0 / _CELL_M, self._last, self._strides, self._near_flat)
+        if cand.size == 0:
+            return d, idx
+        xc = x[cand]
+        dc = np.empty(len(cand))
+        ic = np.empty(len(cand), dtype=np.int64)
+        search = _search()
+        if len(cand) > _PARALLEL_QUERIES:
             # a large batch (a whole pass's postures) on both cores: planning runs while the boom
             # stands still, beside a control loop that needs little
-            workers = 2 if cand.size > _PARALLEL_QUERIES else 1
-            d[cand], idx[cand] = self.tree.query(x[cand], distance_upper_bound=self.bound, workers=workers)
+            half = len(cand) // 2
+            other = _pool().submit(search, xc, half, len(cand), dc, ic, *self._search_args)
+            search(xc, 0, half, dc, ic, *self._search_args)
+            other.result()
+        else:
+            search(xc, 0, len(cand), dc, ic, *self._search_args)
+        d[cand], idx[cand] = dc, ic
         return d, idx
 
 

@@ -54,3 +54,76 @@ def dilate_ball(cells: NDArray[np.int64], shape: NDArray[np.int64], reach: NDArr
                 if h >= 0:
                     near[x + dx, y + dy, z - h:z + h + 1] = True
     return near
+
+
+@numba.njit(cache=True, nogil=True)
+def nearest_in_columns(x: F64, lo: int, hi: int, d: F64, idx: NDArray[np.int64], base: F64,
+                       cell_m: float, dims: NDArray[np.int64], start: NDArray[np.int64], pts: F64,
+                       order: NDArray[np.int64], columns: NDArray[np.int64], key: F64,
+                       bound2: float) -> None:
+    """Rows lo…hi of the nearest rock point within the bound of points x (K, 3): its distance
+    into ``d`` (inf beyond) and index into ``idx`` (len(pts) beyond).
+
+    The rock points ``pts`` are sorted by cell of ``cell_m`` on a grid of ``dims`` cells from
+    ``base`` (x major, z minor: a column of cells along z is one run of points), ``start`` the
+    first point of each cell (and the count last), ``order`` each sorted point's index in the
+    caller's order. ``columns`` (C, 2): the (dx, dy) offsets of the columns that can hold a point
+    within the bound, in ascending order of ``key``, a lower bound on the squared distance to
+    them from anywhere in the query's cell. The search stops at the first column whose key is not
+    below the best squared distance found (``bound2`` at first), skips a column whose squared
+    distance from the query itself is not below it, and in the others looks only at the cells
+    along z that can hold a nearer point. A point replaces the best only when strictly nearer: of
+    points tied for the nearest, the first met in this order."""
+    M = pts.shape[0]
+    slack = 1e-9 * cell_m  # the gaps are lower bounds less this, against rounding at cell faces
+    for k in range(lo, hi):
+        px, py, pz = x[k, 0], x[k, 1], x[k, 2]
+        tx, ty, tz = (px - base[0]) / cell_m, (py - base[1]) / cell_m, (pz - base[2]) / cell_m
+        cx, cy, cz = math.floor(tx), math.floor(ty), math.floor(tz)
+        ux, uy, uz = tx - cx, ty - cy, tz - cz
+        best = bound2
+        found = M
+        for o in range(columns.shape[0]):
+            if key[o] >= best:
+                break
+            dx, dy = columns[o, 0], columns[o, 1]
+            gx = cx + dx
+            gy = cy + dy
+            if gx < 0 or gx >= dims[0] or gy < 0 or gy >= dims[1]:
+                continue
+            g2 = 0.0
+            if dx > 0:
+                g = (dx - ux) * cell_m - slack
+                g2 += g * g if g > 0.0 else 0.0
+            elif dx < 0:
+                g = (-dx - 1 + ux) * cell_m - slack
+                g2 += g * g if g > 0.0 else 0.0
+            if dy > 0:
+                g = (dy - uy) * cell_m - slack
+                g2 += g * g if g > 0.0 else 0.0
+            elif dy < 0:
+                g = (-dy - 1 + uy) * cell_m - slack
+                g2 += g * g if g > 0.0 else 0.0
+            if g2 >= best:
+                continue
+            # cells cz + m (m > 0) are (m − uz) cells away along z, cells cz − m (m > 0) m − 1 + uz
+            reach = (math.sqrt(best - g2) + slack) / cell_m
+            z0 = max(cz - math.floor(1.0 - uz + reach), 0)
+            z1 = min(cz + math.floor(uz + reach), dims[2] - 1)
+            if z0 > z1:
+                continue
+            col = (gx * dims[1] + gy) * dims[2]
+            for j in range(start[col + z0], start[col + z1 + 1]):
+                ex = pts[j, 0] - px
+                ey = pts[j, 1] - py
+                ez = pts[j, 2] - pz
+                s = ex * ex + ey * ey + ez * ez
+                if s < best:
+                    best = s
+                    found = j
+        if found < M:
+            d[k] = math.sqrt(best)
+            idx[k] = order[found]
+        else:
+            d[k] = np.inf
+            idx[k] = M
