@@ -112,8 +112,8 @@ class RockCloud:
     The queries the screen passes search the points sorted into cells of a third of the bound
     (compiled, clearance_jit.nearest_in_columns): columns of cells along z, nearest first, each
     one run of points, until the next column is farther than the nearest point found. It answers
-    what the k-d tree's bounded query did (``tree``, still built for callers that ask), 2–4×
-    faster a candidate on a plan's link samples (tests/benchmarks/bench_clearance_queries.py).
+    what the k-d tree's bounded query did (``tree``, still built for callers that ask), about
+    twice as fast on a plan's link samples (tests/benchmarks/bench_clearance_queries.py).
     """
 
     def __init__(self, points: ArrayLike, normals: ArrayLike, voxel_m: float, bound_m: float,
@@ -221,7 +221,11 @@ class RockCloud:
             half = len(cand) // 2
             other = _pool().submit(search, xc, half, len(cand), dc, ic, *self._search_args)
             search(xc, 0, half, dc, ic, *self._search_args)
-            other.result()
+            # the other half not started yet (the thread is busy with another caller's): done here
+            if other.cancel():
+                search(xc, half, len(cand), dc, ic, *self._search_args)
+            else:
+                other.result()
         else:
             search(xc, 0, len(cand), dc, ic, *self._search_args)
         d[cand], idx[cand] = dc, ic

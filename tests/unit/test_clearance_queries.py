@@ -5,6 +5,8 @@ point is unique (of tied points, one of them)."""
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -108,6 +110,23 @@ def test_large_batches_on_two_threads_answer_as_small_ones() -> None:
         assert len(cand) > 2 * clearance._PARALLEL_QUERIES  # the split is taken
         small = np.concatenate([r.nearest(q[k:k + 37])[0] for k in range(0, len(q), 37)])
         np.testing.assert_array_equal(big, small)
+
+
+def test_a_large_batch_with_the_second_thread_busy_is_answered_whole() -> None:
+    """While the search's second thread is held by another task, a large batch's second half is
+    searched on the caller's thread: every query is still answered, as the tree does."""
+    rng = np.random.default_rng(4)
+    pts = rng.uniform(0.0, 3.0, (20000, 3))
+    rock = cloud(pts, 0.02, 0.5)
+    q = rng.uniform(0.0, 3.0, (3 * clearance._PARALLEL_QUERIES, 3))
+    gate = threading.Event()
+    held = clearance._pool().submit(gate.wait)
+    try:
+        d, _ = assert_as_tree(rock, q)
+    finally:
+        gate.set()
+        held.result()
+    assert np.isfinite(d).all()
 
 
 def test_a_small_bound_on_a_wide_cloud_answers_as_the_tree() -> None:
