@@ -1,12 +1,13 @@
-"""Compiled screen of :class:`daemon.kinematics.clearance.RockCloud`'s bounded nearest-point
-queries: which points lie in a grid cell near the rock.
+"""Compiled parts of :class:`daemon.kinematics.clearance.RockCloud`'s bounded nearest-point
+queries: the screen (which points lie in a grid cell near the rock) and the search for the points
+it passes (columns of cells over the rock points sorted by cell).
 
 A whole pass's link samples are a few hundred thousand points, of which a few per cent are near
 the rock. In numpy the screen (cell index, clip, flat index, look-up) is five passes over the
-points with their temporaries, ~0.2 µs a point, several times the cost of the k-d tree queries it
-leaves; compiled, it is one pass. Importing this module imports numba, so clearance.py imports it
-on first use.
-"""
+points with their temporaries, ~0.2 µs a point, several times the cost of the search it leaves;
+compiled, it is one pass. The search answers what a k-d tree's bounded query does, in about half
+its time on a plan's link samples. Importing this module imports numba, so clearance.py imports
+it on first use."""
 
 from __future__ import annotations
 
