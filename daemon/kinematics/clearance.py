@@ -29,8 +29,10 @@ _CELL_M = 0.1  # cell of the occupancy grid that answers "no rock within the bou
 _PARALLEL_QUERIES = 1000  # more candidates than this go on two threads (fewer: handing half to the
 # other thread costs more than the second core gains)
 _GRID_PAD_M = 1.5  # the grid reaches at least this far beyond the rock
-_SEARCH_CELLS = 3  # cells of the nearest-point search per search bound (a candidate query of a
-# plan's link samples on a one-scan cloud: 1.6–1.9 µs at 2.5–3, 2.5 at 1.5 and at 5, 4 at 8)
+_SEARCH_CELLS = 3  # cells of the nearest-point search per search bound at most (a candidate query
+# of a plan's link samples on a one-scan cloud at 5 cm: 1.6–1.9 µs at 2.5–3, 2.5 at 1.5 and at 5, 4 at 8)
+_SEARCH_VOXELS = 2.5  # and a search cell at least this many of the thinning's cells (the IK goal's
+# 10 cm subset: 0.8–1.0 µs at 2–2.5 cells per bound, 1.2 at 3 and at 4)
 _MAX_CELLS = 2_000_000  # at most this many search cells (16 MB of offsets)
 _LEAF = 32  # k-d tree leaf size (the tree is only built for callers that ask for it)
 
@@ -109,8 +111,8 @@ class RockCloud:
     ``grid``: the occupancy grid (origin, shape, occupied cells, padding) of a cloud these points
     are a subset of (a superset's cells screen a subset as well), instead of computing one.
 
-    The queries the screen passes search the points sorted into cells of a third of the bound
-    (compiled, clearance_jit.nearest_in_columns): columns of cells along z, nearest first, each
+    The queries the screen passes search the points sorted into cells of a third of the bound or
+    2.5 voxels (compiled, clearance_jit.nearest_in_columns): columns of cells along z, nearest first, each
     one run of points, until the next column is farther than the nearest point found. It answers
     what the k-d tree's bounded query did (``tree``, still built for callers that ask), about
     twice as fast on a plan's link samples (tests/benchmarks/bench_clearance_queries.py).
@@ -137,7 +139,7 @@ class RockCloud:
         self.bound = float(bound_m)
         if not (np.isfinite(self.bound) and self.bound > 0.0):
             raise ValueError(f"the rock's search bound must be positive and finite, got {bound_m}")
-        self._cells()
+        self._cells(max(self.bound / _SEARCH_CELLS, _SEARCH_VOXELS * float(voxel_m)))
         reach = _ball_reach(self.bound)
         if grid is None or grid[3] <= len(reach):
             # padding beyond the reach keeps the grid's border cells never near; a point outside
@@ -158,14 +160,13 @@ class RockCloud:
                                  dtype=np.int64)
         self._last = np.array(self.near.shape, dtype=np.int64) - 1
 
-    def _cells(self) -> None:
-        """The search's cells (a third of the bound, larger where the cloud would need more than
-        _MAX_CELLS of them): the points sorted by cell, x major and z minor, the first point of
-        each cell, and the columns of cells (dx, dy) within the bound of a query's cell, nearest
-        first by a lower bound on the squared distance to them."""
+    def _cells(self, h: float) -> None:
+        """The search's cells of ``h`` (larger where the cloud would need more than _MAX_CELLS of
+        them): the points sorted by cell, x major and z minor, the first point of each cell, and
+        the columns of cells (dx, dy) within the bound of a query's cell, nearest first by a lower
+        bound on the squared distance to them."""
         base = self.points.min(axis=0)
         span = self.points.max(axis=0) - base
-        h = self.bound / _SEARCH_CELLS
         while np.prod(np.floor(span / h) + 1) > _MAX_CELLS:
             h *= 1.25
         dims = np.floor(span / h).astype(np.int64) + 1

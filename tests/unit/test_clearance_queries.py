@@ -39,15 +39,17 @@ def cloud(points: np.ndarray, voxel: float, bound: float) -> RockCloud:
 
 @settings(max_examples=60, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 400), bound=st.sampled_from([0.05, 0.3, 0.5, 1.7]),
-       lattice=st.booleans())
-def test_random_clouds_answer_as_the_tree(seed: int, n: int, bound: float, lattice: bool) -> None:
+       lattice=st.booleans(), voxel=st.sampled_from([0.002, 0.01, 0.2]))
+def test_random_clouds_answer_as_the_tree(seed: int, n: int, bound: float, lattice: bool, voxel: float) -> None:
     """Clouds of 1–400 points, scattered or on a 0.1 m lattice (many queries then tie between
-    points); queries near the rock, far beyond the bound, outside the grid and at rock points."""
+    points), thinned finely or coarsely (search cells of a third of the bound, or of 2.5 voxels,
+    larger than the bound); queries near the rock, far beyond the bound, outside the grid and at
+    rock points."""
     rng = np.random.default_rng(seed)
     pts = rng.uniform(-1.0, 1.0, (n, 3))
     if lattice:
         pts = np.round(pts, 1)
-    rock = cloud(pts, 0.01, bound)
+    rock = cloud(pts, voxel, bound)
     q = np.vstack([rng.uniform(-1.5, 1.5, (300, 3)),
                    np.round(rng.uniform(-1.2, 1.2, (100, 3)) * 20) / 20,  # on the lattice's midpoints
                    rng.uniform(-40.0, 40.0, (50, 3)),  # mostly outside the grid
