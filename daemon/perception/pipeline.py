@@ -106,6 +106,9 @@ class ScanResult:
     # the boom must keep clear of; dust is not among them. None: not known (no sensor position
     # to tell dust from solid)
     obstacles: F64 | None = None
+    # where the scans were taken from (K, 3), base frame: the space behind an object as its
+    # sensor saw it is unseen; None: not known
+    sensors: F64 | None = None
 
     @property
     def station_range(self) -> tuple[float, float]:
@@ -224,6 +227,8 @@ def _process(points: F64, cfg: PerceptionConfig, design: DesignProfile, sensor: 
     # each return's ray from its own sensor (a merged cloud's second scan is cropped by its own
     # sensor, not again by the first's) and which scan it is from
     sensors = None if rays is None else np.asarray(rays[0], dtype=float)
+    where_from = (sensors if sensors is not None
+                  else None if sensor is None else np.asarray(sensor, dtype=float).reshape(1, 3))
     scan_of = np.zeros(n_in, dtype=np.int64) if rays is None else np.asarray(rays[1], dtype=np.int64)
     ray_dir = p if sensors is None else pts - sensors[scan_of]
     if sensor is not None:
@@ -504,4 +509,4 @@ def _process(points: F64, cfg: PerceptionConfig, design: DesignProfile, sensor: 
                       floor_normal, counts, dict(tm.timings), cls, voxel_of_input,
                       tuple(ArchFit(a.station, a.centre + origin, a.delta, a.used, a.coverage,
                                     a.width) for a in arches), steel,
-                      obstacles)
+                      obstacles, where_from)

@@ -391,7 +391,7 @@ def warm_planner(solver: IKSolver, dep: DepositionConfig) -> None:
 
 
 def _obstacles(surface: TargetSurface, cfg: TrajectoryConfig, chain: Chain) -> Obstacles:
-    obstacles = Obstacles(*surface.clearance_cloud(), cfg)
+    obstacles = Obstacles.of_surface(surface, cfg)
     obstacles.goal(chain)
     return obstacles
 

@@ -168,6 +168,21 @@ class TrajectoryConfig(StrictModel):
                                 "tried towards")
     reaim_max_step: float = Field(0.3, gt=0.0, le=1.0, description="a re-aimed posture steps at "
                                   "most this share of a joint's range from its neighbour's")
+    floating_offset_m: float = Field(0.08, ge=0.0, le=1.0, description="a lining return this "
+                                     "much nearer the centreline than the median of the rock in "
+                                     "its cell floats in the air (a weak return's range noise): "
+                                     "not an obstacle (0: every return is one)")
+    floating_cell_m: float = Field(0.2, gt=0.01, le=2.0, description="cells along the station "
+                                   "and the arc for floating_offset_m")
+    floating_min_points: int = Field(5, ge=1, le=1000, description="cells with fewer rock points "
+                                     "keep all of them")
+    floating_alone_m: float = Field(0.05, gt=0.005, le=1.0, description="… and only a return "
+                                    "with no other in its voxel of this size or the 26 round it")
+    shadow_m: float = Field(1.5, ge=0.0, le=10.0, description="an obstacle's unseen far side: the "
+                            "space this far behind each of its points along each scan's rays is "
+                            "kept clear of too (0: only what was seen)")
+    shadow_step_m: float = Field(0.1, gt=0.01, le=1.0, description="points of that space this "
+                                 "far apart")
     jet_clearance_m: float = Field(0.15, gt=0.0, le=1.0, description="a re-aimed point's jet keeps "
                                    "this from the cloud from the nozzle to twice this short of "
                                    "its spot")

@@ -105,7 +105,8 @@ def surface_from_truth(truth: _Truth, stations: tuple[float, float], spacing_m: 
 def surface_from_scan(result: ScanResult) -> TargetSurface:
     """The lining of perception's result (walls, crown, arches and mesh; floor and face left out)
     with its inward normals, the points on found steel arches, perception's solid objects as
-    obstacles for the clearance check, and the centreline. The floor depth
+    obstacles for the clearance check with the scans' sensor positions, the floor and the face
+    as bounds the boom keeps clear of, and the centreline. The floor depth
     is the floor points' median height below the centreline (the design's floor depth if no floor
     was found); the face station is where the face points start (none if the face was not
     seen)."""
@@ -119,6 +120,13 @@ def surface_from_scan(result: ScanResult) -> TargetSurface:
     face_station = float(np.percentile(result.station[face], 5.0)) if face.any() else None
     boom = float(result.centreline.coords(np.zeros((1, 3)))[0][0])
     steel = None if result.steel is None else np.asarray(result.steel[lining], dtype=bool)
+    # into the tunnel: up from the floor, back from the face
+    up_n = result.floor_normal if result.floor_normal is not None else np.array([0.0, 0.0, 1.0])
+    back = -np.asarray(result.axis_direction, dtype=float)
+    bounds = None
+    if (floor | face).any():
+        bounds = (np.vstack([result.points[floor], result.points[face]]),
+                  np.vstack([np.tile(up_n, (int(floor.sum()), 1)), np.tile(back, (int(face.sum()), 1))]))
     return TargetSurface(result.points[lining], result.centreline, depth, boom, face_station,
                          np.asarray(result.normals[lining], dtype=np.float64), steel,
-                         result.obstacles)
+                         result.obstacles, result.sensors, bounds)

@@ -97,6 +97,12 @@ class TargetSurface:
     # what else the boom keeps clear of but does not spray (perception's solid objects: the duct,
     # a vehicle, people), (K, 3) base frame; None: nothing known
     obstacles: F64 | None = None
+    # where the scans were taken from (S, 3): an obstacle's far side, unseen, lies behind it
+    # along the rays; None: not known
+    sensors: F64 | None = None
+    # the floor and the face, kept clear of as the lining is but not sprayed: points (B, 3)
+    # and unit normals into the tunnel (B, 3); None: not known
+    bounds: tuple[F64, F64] | None = None
     station: F64 = field(init=False)
     angle: F64 = field(init=False)
     radius: F64 = field(init=False)
@@ -159,17 +165,80 @@ class TargetSurface:
                 return True
         return False
 
-    def clearance_cloud(self) -> tuple[F64, F64]:
-        """What the boom keeps clear of: the surface with its inward normals, and the obstacles
-        with normals towards the centreline: a link between an obstacle and the lining counts as
-        behind it (squeezed between the duct and the rock is no place for the boom) and the
-        clearance goal pushes it back towards the middle of the tunnel, away from both. (Measured:
-        with the plain distance to an object instead, reachability on a full 1.2 M-point sim scan
-        fell from 93.5 % to 89.4 %.)"""
+    def floating(self, offset_m: float, cell_m: float, min_points: int, alone_m: float) -> Mask:
+        """Returns that float in front of the rock around them: non-steel points more than
+        ``offset_m`` nearer the centreline than the median of the rock points in their cell
+        (``cell_m`` along the station and the arc) where the cell holds at least ``min_points``,
+        with no other return (nor obstacle point) within about ``alone_m``. A weak return's range noise (σ up to
+        10 cm) puts such points 0.1–0.3 m in front of the arches and the mesh, alone in the air;
+        an object standing out of the rock over most of a cell moves the median itself, and one
+        over less has its own returns beside each other: both are kept."""
+        n = len(self.points)
+        rock = np.ones(n, dtype=bool) if self.steel is None else ~self.steel
+        idx = np.flatnonzero(rock)
+        if offset_m <= 0.0 or idx.size == 0:
+            return np.zeros(n, dtype=bool)
+        r = self.radius[idx]
+        arc = self.angle[idx] * float(np.median(r))
+        key = (np.floor(self.station[idx] / cell_m).astype(np.int64) * (1 << 32)
+               + np.floor(arc / cell_m).astype(np.int64))
+        order = np.lexsort((r, key))
+        k = key[order]
+        start = np.flatnonzero(np.concatenate([[True], k[1:] != k[:-1]]))
+        count = np.diff(np.append(start, len(k)))
+        median = r[order][start + (count - 1) // 2]
+        group = np.repeat(np.arange(len(start)), count)
+        out = np.zeros(n, dtype=bool)
+        out[idx[order]] = (count[group] >= min_points) & (median[group] - r[order] > offset_m)
+        # and alone in the air (the face, the floor and steel perception did not mark lie in
+        # front of the rock of their cell too, but as surfaces, with neighbours a few centimetres
+        # away)
+        cand = np.flatnonzero(out)
+        out[cand[~_alone(self._every(), cand, alone_m)]] = False
+        return out
+
+    def floating_obstacles(self, alone_m: float) -> Mask:
+        """Perception's obstacle points alone in the air (no other return nor obstacle point
+        within about ``alone_m``): a dust speck that passed its solid test by chance (2 % of
+        the rays return from dust near the sensor; on a full 1.2 M-ray scan a few of them do).
+        An object's returns, a cable's along its line, lie a few centimetres apart."""
+        if self.obstacles is None or len(self.obstacles) == 0:
+            return np.zeros(0, dtype=bool)
+        return _alone(self._every(), len(self.points) + np.arange(len(self.obstacles)), alone_m)
+
+    def _every(self) -> F64:
+        return self.points if self.obstacles is None else np.vstack([self.points, self.obstacles])
+
+    def clearance_cloud(self, floating_offset_m: float = 0.0, floating_cell_m: float = 0.2,
+                        floating_min_points: int = 5, floating_alone_m: float = 0.05,
+                        shadow_m: float = 0.0, shadow_step_m: float = 0.1) -> tuple[F64, F64]:
+        """What the boom keeps clear of: the surface with its inward normals (without the
+        returns floating in front of it, see :meth:`floating`; ``floating_offset_m`` 0: every
+        return), and the obstacles with normals towards the centreline: a link between an
+        obstacle and the lining counts as behind it (squeezed between the duct and the rock is no
+        place for the boom) and the clearance goal pushes it back towards the middle of the
+        tunnel, away from both. (Measured: with the plain distance to an object instead,
+        reachability on a full 1.2 M-point sim scan fell from 93.5 % to 89.4 %.)
+
+        An obstacle's far side is unseen: with ``shadow_m`` > 0 and the sensors known, the space
+        behind each obstacle point along the ray from each sensor, up to ``shadow_m`` beyond it
+        (points every ``shadow_step_m``), is an obstacle too. (Without it, a boom re-aimed round
+        the ventilation duct tucked its wrist into the gap between the duct and the wall that
+        no ray had seen, and met the duct's far side.) The floor and the face (``bounds``) are
+        kept clear of as the lining is."""
         points, normals = self.points, self.inward_normals()
+        drop = self.floating(floating_offset_m, floating_cell_m, floating_min_points, floating_alone_m)
+        if drop.any():
+            points, normals = points[~drop], normals[~drop]
+        if self.bounds is not None:
+            points, normals = np.vstack([points, self.bounds[0]]), np.vstack([normals, self.bounds[1]])
         if self.obstacles is None or len(self.obstacles) == 0:
             return points, normals
         obs = self.obstacles
+        if floating_offset_m > 0.0:
+            obs = obs[~self.floating_obstacles(floating_alone_m)]
+        if shadow_m > 0.0 and self.sensors is not None and len(obs):
+            obs = np.vstack([obs, _shadows(obs, self.sensors, shadow_m, shadow_step_m)])
         towards = unit(self.frame.point(self.frame.coords(obs)[0]) - obs)
         return np.vstack([points, obs]), np.vstack([normals, towards])
 
@@ -189,6 +258,35 @@ class Region:
     @property
     def length(self) -> float:
         return self.end - self.start
+
+
+def _shadows(points: F64, sensors: F64, depth_m: float, step_m: float) -> F64:
+    """Points behind ``points`` (K, 3) as each of ``sensors`` (S, 3) sees them: along each ray
+    beyond the point, every ``step_m`` up to ``depth_m`` (the points thinned to one per voxel of
+    ``step_m`` first: the shadow of a surface is as dense as its steps)."""
+    cell = np.floor(points / step_m).astype(np.int64)
+    _, first = np.unique(cell, axis=0, return_index=True)
+    p = points[first]
+    steps = step_m * np.arange(1, int(np.ceil(depth_m / step_m)) + 1)
+    out = [p[:, None] + unit(p - s)[:, None] * steps[None, :, None] for s in np.asarray(sensors, dtype=float)]
+    return np.concatenate(out, axis=0).reshape(-1, 3)
+
+
+def _alone(points: F64, cand: NDArray[np.int64], cell_m: float) -> NDArray[np.bool_]:
+    """Of the points ``cand`` of ``points``, which have no other point in their voxel of
+    ``cell_m`` nor in the 26 round it (vectorised: the voxels' keys sorted once)."""
+    if cand.size == 0:
+        return np.zeros(0, dtype=bool)
+    vox = np.floor(points / cell_m).astype(np.int64)
+    vox -= vox.min(axis=0) - 1
+    span = vox.max(axis=0) + 2
+    keys = (vox[:, 0] * span[1] + vox[:, 1]) * span[2] + vox[:, 2]
+    uniq, counts = np.unique(keys, return_counts=True)  # the candidates' voxels are among them
+    step = np.array([(a * span[1] + b) * span[2] + c
+                     for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)])
+    around = keys[cand][:, None] + step[None, :]
+    at = np.clip(np.searchsorted(uniq, around), 0, len(uniq) - 1)
+    return np.where(uniq[at] == around, counts[at], 0).sum(axis=1) == 1
 
 
 def target_region(surface: TargetSurface, start_ahead_m: float, length_m: float,

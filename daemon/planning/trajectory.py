@@ -40,7 +40,7 @@ from daemon.kinematics.geometry import least_per_group
 from daemon.kinematics.solve import IKSolver
 from daemon.planning.path import SprayPath
 from daemon.planning.settings import TrajectoryConfig
-from daemon.planning.surface import F64, TunnelFrame, lining_angle
+from daemon.planning.surface import F64, TargetSurface, TunnelFrame, lining_angle
 
 _CLEARANCE_BUFFER = 1.25
 # behind a cloud point: its offset against the point's inward normal, as a share of the distance,
@@ -99,6 +99,14 @@ class Obstacles:
         self._memo: dict[bytes, int] = {}  # a posture's row in _known
         self._known = np.zeros((0, 3))  # nozzle distance, link gap, link of the postures looked up
         self._memo_chain: Chain | None = None
+
+    @classmethod
+    def of_surface(cls, surface: TargetSurface, cfg: TrajectoryConfig) -> Obstacles:
+        """The obstacles a target surface makes (:meth:`TargetSurface.clearance_cloud`: without
+        the returns floating in the air, with the obstacles' unseen far sides)."""
+        return cls(*surface.clearance_cloud(cfg.floating_offset_m, cfg.floating_cell_m,
+                                            cfg.floating_min_points, cfg.floating_alone_m,
+                                            cfg.shadow_m, cfg.shadow_step_m), cfg)
 
     def goal(self, chain: Chain) -> Clearance:
         """The IK's clearance goal for ``chain`` on this cloud (built once: it thins the cloud

@@ -79,7 +79,7 @@ def perceive(cfg: Config, chain: Chain, taken: list[Scan], q: list[F64]) -> Scan
 def scan_obstacles(cfg: Config, result: ScanResult) -> Obstacles:
     """What a move of the boom keeps clear of, from a scan: its surface and solid objects, as
     the planner's clearance check sees them."""
-    return Obstacles(*surface_from_scan(result).clearance_cloud(), cfg.spray.trajectory)
+    return Obstacles.of_surface(surface_from_scan(result), cfg.spray.trajectory)
 
 
 def drift_m(chain: Chain, q: F64, q_checked: F64) -> float:

@@ -26,6 +26,7 @@ from scipy.ndimage import gaussian_filter
 
 from daemon.config import Config, load_config
 from daemon.kinematics.chain import Chain
+from daemon.kinematics.clearance import LinkSampler
 from daemon.kinematics.geometry import angle_between, unit
 from daemon.kinematics.solve import IKSolver
 from daemon.perception.design import load_design
@@ -119,6 +120,30 @@ def standoff(scene: o3d.t.geometry.RaycastingScene, pos: np.ndarray, dirs: np.nd
     return scene.cast_rays(rays)["t_hit"].numpy().astype(float)
 
 
+def true_clearance(world: World, program: SprayProgram, chain: Chain, traj: TrajectoryConfig,
+                   postures: int = 20001) -> tuple[float, int, float, int, str]:
+    """The executed pass 1 sampled at ``postures`` times, against the TRUE world (every mesh
+    the simulated LiDAR saw or could not see: rock, steel, the duct's far side, the floor, the
+    face, people, vehicles): the links' least distance, how many postures have a link within
+    the link clearance, the nozzle's least distance, how many within the nozzle clearance, and
+    what the nearest link came to."""
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor.from_numpy(np.ascontiguousarray(world.vertices, dtype=np.float32)),
+                        o3d.core.Tensor.from_numpy(world.triangles.astype(np.uint32)))
+    run = program.passes[0]
+    q = run.spline(np.linspace(0.0, run.duration, postures))
+    pts = np.transpose(LinkSampler.along(chain, traj.link_sample_m, tip=True)(q), (1, 0, 2))
+    ans = scene.compute_closest_points(o3d.core.Tensor.from_numpy(
+        np.ascontiguousarray(pts.reshape(-1, 3), dtype=np.float32)))
+    d = np.linalg.norm(ans["points"].numpy() - pts.reshape(-1, 3), axis=1).reshape(len(q), -1)
+    label = world.labels[ans["primitive_ids"].numpy()].reshape(len(q), -1)
+    links, tip = d[:, :-1], d[:, -1]
+    k = np.unravel_index(int(np.argmin(links)), links.shape)
+    names = {v: n for n, v in LABEL.items()}
+    return (float(links.min()), int(np.sum(links.min(axis=1) < traj.link_clearance_m)), float(tip.min()),
+            int(np.sum(tip < traj.nozzle_clearance_m)), names.get(int(label[k]), "?"))
+
+
 def in_target(plan: Plan, frame: TruthFrame, floor_depth: float) -> np.ndarray:
     s, th, r = frame.coords(plan.path.surface)
     h = r * np.sin(lining_angle(th)) + floor_depth
@@ -196,6 +221,12 @@ def report_plan(name: str, plan: Plan, world: World, chain: Chain, normals: True
           f"nozzle within {traj.link_clearance_m:.2f} m of the cloud or behind the rock{closest}; "
           f"{sum(t.duration for t in plan.transits if t.start >= 0) * plan.passes / 60:.1f} min of "
           f"transit; the spray job runs the passes {max(program.slowdown):.2f}× the planned time")
+    if lining:
+        lmin, lbad, tmin, tbad, what = true_clearance(world, program, chain, traj)
+        print(f"  the executed pass 1 against the true world (20001 postures; rock, steel, duct, floor, face, "
+              f"people, vehicles, seen or not): links at least {lmin:.3f} m away ({what} nearest), "
+              f"{lbad} postures with a link within {traj.link_clearance_m:.2f} m; nozzle at least {tmin:.3f} m, "
+              f"{tbad} postures within {traj.nozzle_clearance_m:.2f} m")
     print(f"  largest joint step between neighbours: {chain.names[j]} {step[j] * 100:.1f} % of its "
           f"range; timing: {plan.timing.times[-1] * plan.passes / 60:.1f} min for all passes, "
           f"joint speed {plan.timing.speed_ratio * 100:.0f} % / accel "

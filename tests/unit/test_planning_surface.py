@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from scipy.ndimage import percentile_filter
 
 from daemon.config import Config
-from daemon.kinematics.geometry import angle_between
+from daemon.kinematics.geometry import angle_between, unit
 from daemon.planning.sources import surface_from_truth
 from daemon.planning.surface import (
     LocalSurface,
@@ -280,3 +280,72 @@ def test_the_compiled_footprint_plane_is_scipys_normalised_convolution(sigma: fl
     for g, e in zip(got, expected, strict=True):
         f = np.isfinite(e)
         assert np.allclose(g[f], e[f], rtol=1e-9, atol=1e-12)
+
+
+def _with_points(s: TargetSurface, extra: np.ndarray) -> TargetSurface:
+    return TargetSurface(np.vstack([s.points, extra]), s.frame, s.floor_depth, s.boom_station,
+                         s.face_station)
+
+
+def test_returns_floating_alone_in_front_of_the_rock_are_no_obstacle(rock: TargetSurface) -> None:
+    """Weak returns' range noise: single points 0.15–0.3 m in front of the rock, in the air, are
+    found floating and left out of the clearance cloud; a small object of its own returns the
+    same distance in front of the rock (a patch a few centimetres across), and the rock itself,
+    are not. With the filter off (offset 0) nothing is left out."""
+    rng = np.random.default_rng(3)
+    inward = rock.inward_normals()
+    pick = rng.choice(len(rock.points), 40, replace=False)
+    lone = rock.points[pick] + rng.uniform(0.15, 0.3, (40, 1)) * inward[pick]
+    centre = rock.points[pick[0] + 1] + 0.2 * inward[pick[0] + 1]
+    patch = centre + rng.normal(0.0, 0.01, (30, 3))
+    s = _with_points(rock, np.vstack([lone, patch]))
+    n = len(rock.points)
+    got = s.floating(0.08, 0.2, 5, 0.05)
+    assert got[n:n + 40].mean() >= 0.9  # a lone point may fall in a cell too thin for a median
+    assert not got[n + 40:].any() and not got[:n].any()
+    cloud, normals = s.clearance_cloud(0.08, 0.2, 5, 0.05)
+    assert len(cloud) == len(s.points) - int(got.sum()) and normals.shape == cloud.shape
+    assert not s.floating(0.0, 0.2, 5, 0.05).any()
+    assert len(s.clearance_cloud()[0]) == len(s.points)
+
+
+def test_an_obstacle_speck_alone_in_the_air_is_dropped_and_a_cable_is_kept(rock: TargetSurface) -> None:
+    """Perception's obstacle points: a dust speck alone in the air (no return within a few
+    centimetres) is left out of the clearance cloud; a cable's returns, 3 cm apart along a line
+    in front of the rock, and the lining are kept."""
+    rng = np.random.default_rng(5)
+    centre = rock.frame.point(np.array([10.0]))[0]
+    specks = centre + rng.uniform(-1.5, 1.5, (20, 3))
+    start = rock.points[100] + 0.3 * rock.inward_normals()[100]
+    cable = start + np.linspace(0.0, 1.5, 51)[:, None] * np.array([[1.0, 0.0, 0.0]])
+    s = TargetSurface(rock.points, rock.frame, rock.floor_depth, rock.boom_station, rock.face_station,
+                      obstacles=np.vstack([specks, cable]))
+    got = s.floating_obstacles(0.05)
+    assert got[:20].all() and not got[20:].any()
+    cloud, _ = s.clearance_cloud(0.08, 0.2, 5, 0.05)
+    assert len(cloud) == len(rock.points) + len(cable)
+    assert len(s.clearance_cloud()[0]) == len(rock.points) + 20 + len(cable)  # the filter off
+
+
+def test_an_obstacles_unseen_far_side_and_the_floor_are_kept_clear_of(rock: TargetSurface) -> None:
+    """An obstacle seen from a sensor: points behind it along each sensor's rays, up to the
+    shadow depth, join the clearance cloud (one set per sensor); the floor and the face given
+    as bounds join it with their own normals; with the shadow depth 0 only the obstacle."""
+    centre = rock.frame.point(np.array([10.0]))[0]
+    obstacle = centre + np.array([[0.0, 1.0, 1.0]])
+    sensors = np.array([centre, centre + np.array([2.0, 0.0, 0.0])])
+    floor = (centre + np.array([[0.0, 0.0, -2.0]]), np.array([[0.0, 0.0, 1.0]]))
+    s = TargetSurface(rock.points, rock.frame, rock.floor_depth, rock.boom_station, rock.face_station,
+                      obstacles=obstacle, sensors=sensors, bounds=floor)
+    cloud, normals = s.clearance_cloud(shadow_m=0.5, shadow_step_m=0.1)
+    n = len(rock.points)
+    assert np.allclose(cloud[n], floor[0][0]) and np.allclose(normals[n], floor[1][0])
+    extra = cloud[n + 1 + len(obstacle):]
+    assert len(extra) == 2 * 5  # 5 steps of 0.1 m to 0.5 m, from each of the two sensors
+    for k, sensor in enumerate(sensors):
+        ray = extra[5 * k:5 * (k + 1)] - sensor
+        along = unit(obstacle[0] - sensor)
+        assert np.allclose(unit(ray), along, atol=1e-9)
+        beyond = np.linalg.norm(ray, axis=1) - np.linalg.norm(obstacle[0] - sensor)
+        np.testing.assert_allclose(beyond, 0.1 * np.arange(1, 6), atol=1e-9)
+    assert len(s.clearance_cloud(shadow_m=0.0)[0]) == n + 1 + len(obstacle)
