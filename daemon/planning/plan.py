@@ -437,7 +437,7 @@ def plan_spray(surface: TargetSurface, solver: IKSolver, cfg: SprayConfig,
     for ``fill_overbreak``; ``seed``: the boom's joints now (the first point starts near them)."""
     step = on_step or (lambda _name: None)
     with ThreadPoolExecutor(max_workers=1) as pool:
-        # the obstacles and the IK's clearance goal on them (thinning, occupancy grid, trees:
+        # the obstacles and the IK's clearance goal on them (thinning, occupancy grid, search cells:
         # mostly outside the interpreter) are built on a worker thread while the geometry is
         # planned
         building = (pool.submit(_obstacles, surface, cfg.trajectory, solver.chain)

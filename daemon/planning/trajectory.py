@@ -86,9 +86,9 @@ def link_gap(name: str, gap: float, verb: str = "") -> str:
 
 
 class Obstacles:
-    """The cleaned cloud as obstacles: a KD-tree of it (voxel-thinned to ``voxel_m``) with inward
-    normals, and the clearance of the nozzle and of points sampled along the boom's links (and,
-    where a link passes near the cloud, between its samples)."""
+    """The cleaned cloud as obstacles: a bounded nearest-point search over it (voxel-thinned to
+    ``voxel_m``) with inward normals, and the clearance of the nozzle and of points sampled along
+    the boom's links (and, where a link passes near the cloud, between its samples)."""
 
     def __init__(self, cloud: F64, normals: F64, cfg: TrajectoryConfig, voxel_m: float = 0.05):
         self.cfg = cfg
@@ -110,7 +110,7 @@ class Obstacles:
 
     def goal(self, chain: Chain) -> Clearance:
         """The IK's clearance goal for ``chain`` on this cloud (built once: it thins the cloud
-        again and builds its own tree, which plan_spray does on its worker thread). The links
+        again and builds its own search cells, which plan_spray does on its worker thread). The links
         keep a little more than the checked clearance (this object's ``link_clearance_m``), so
         that the check passes."""
         if self._goal is None or self._goal[0] is not chain:
