@@ -2,7 +2,8 @@
 (surface.py), its footprint planes' moments, its envelope's rank filter along the stations, the
 stand-off probe's nearest points and per-line estimate (:class:`daemon.planning.surface.
 LocalSurface`) and the slicing's test of which points far from a middle plane can be left out of
-its nearest pairs (slicing.py).
+its nearest pairs (slicing.py); and whether a sensor saw a point past the obstacles (the
+shadows of the clearance cloud, surface.py).
 
 Each is one pass over cells or lines doing what the numpy code did in a dozen passes with (S, A,
 3) or (N, k) temporaries, with the same operations in the same order (sums over a line's
@@ -427,6 +428,31 @@ def local_plane(v: F64, weights: F64, taps: F64, lam: float) -> tuple[F64, F64, 
     return v0, gi, gj, w
 
 
+@numba.njit(cache=True, nogil=True)
+def seen_from(occupied: NDArray[np.bool_], origin: F64, cell: float, sensor: F64, targets: F64,
+              short_m: float, step_m: float) -> NDArray[np.bool_]:
+    """For each target point (K, 3): whether the straight line from ``sensor`` to ``short_m``
+    before it passes no occupied cell of the grid ``occupied`` (cells of ``cell`` from
+    ``origin``; outside the grid is free), looked at every ``step_m`` along it."""
+    nx, ny, nz = occupied.shape
+    out = np.ones(targets.shape[0], dtype=np.bool_)
+    for k in range(targets.shape[0]):
+        dx = targets[k, 0] - sensor[0]
+        dy = targets[k, 1] - sensor[1]
+        dz = targets[k, 2] - sensor[2]
+        length = math.sqrt(dx * dx + dy * dy + dz * dz)
+        steps = int((length - short_m) / step_m)
+        for m in range(steps + 1):
+            f = m * step_m / max(length, 1e-12)
+            i = math.floor((sensor[0] + f * dx - origin[0]) / cell)
+            j = math.floor((sensor[1] + f * dy - origin[1]) / cell)
+            h = math.floor((sensor[2] + f * dz - origin[2]) / cell)
+            if 0 <= i < nx and 0 <= j < ny and 0 <= h < nz and occupied[i, j, h]:
+                out[k] = False
+                break
+    return out
+
+
 def warm() -> None:
     """Compile (or load from the cache) every kernel on tiny inputs."""
     rank_along_rows(np.zeros((3, 2)), 3, 1)
@@ -436,5 +462,6 @@ def warm() -> None:
     pts = np.zeros((2, 3))
     probe_lines(np.ones((1, 3)), np.ones((1, 3)), pts, np.zeros(1, np.int64),
                 np.array([0, 2]), np.zeros(3), np.ones(3, np.int64), 0.1, 2, 0.1, 1, 0.1)
+    seen_from(np.zeros((2, 2, 2), dtype=np.bool_), np.zeros(3), 0.1, np.zeros(3), np.ones((1, 3)), 0.05, 0.05)
     near_bound(np.zeros((1, 3)), np.ones((2, 3)), np.zeros(2), np.zeros(3), np.eye(3)[:2], 0.1, 1,
                np.ones(1))

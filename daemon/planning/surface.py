@@ -263,13 +263,29 @@ class Region:
 def _shadows(points: F64, sensors: F64, depth_m: float, step_m: float) -> F64:
     """Points behind ``points`` (K, 3) as each of ``sensors`` (S, 3) sees them: along each ray
     beyond the point, every ``step_m`` up to ``depth_m`` (the points thinned to one per voxel of
-    ``step_m`` first: the shadow of a surface is as dense as its steps)."""
+    ``step_m`` first: the shadow of a surface is as dense as its steps), less those another
+    sensor saw past the obstacles (its line to them crosses no voxel of ``step_m`` holding an
+    obstacle point, up to a voxel before them): space one scan's rays crossed is free."""
     cell = np.floor(points / step_m).astype(np.int64)
     _, first = np.unique(cell, axis=0, return_index=True)
     p = points[first]
+    sensors = np.asarray(sensors, dtype=float).reshape(-1, 3)
     steps = step_m * np.arange(1, int(np.ceil(depth_m / step_m)) + 1)
-    out = [p[:, None] + unit(p - s)[:, None] * steps[None, :, None] for s in np.asarray(sensors, dtype=float)]
-    return np.concatenate(out, axis=0).reshape(-1, 3)
+    behind = [(p[:, None] + unit(p - s)[:, None] * steps[None, :, None]).reshape(-1, 3) for s in sensors]
+    if len(sensors) > 1:
+        origin = points.min(axis=0) - step_m
+        vox = np.floor((points - origin) / step_m).astype(np.int64)
+        occupied = np.zeros(tuple(vox.max(axis=0) + 2), dtype=bool)
+        occupied[vox[:, 0], vox[:, 1], vox[:, 2]] = True
+        k = kernels()
+        for i in range(len(sensors)):
+            hidden = np.ones(len(behind[i]), dtype=bool)
+            for j in range(len(sensors)):
+                if j != i:
+                    hidden &= ~k.seen_from(occupied, origin, step_m, sensors[j], behind[i], step_m,
+                                           0.5 * step_m)
+            behind[i] = behind[i][hidden]
+    return np.concatenate(behind, axis=0)
 
 
 def _alone(points: F64, cand: NDArray[np.int64], cell_m: float) -> NDArray[np.bool_]:

@@ -328,24 +328,51 @@ def test_an_obstacle_speck_alone_in_the_air_is_dropped_and_a_cable_is_kept(rock:
 
 
 def test_an_obstacles_unseen_far_side_and_the_floor_are_kept_clear_of(rock: TargetSurface) -> None:
-    """An obstacle seen from a sensor: points behind it along each sensor's rays, up to the
-    shadow depth, join the clearance cloud (one set per sensor); the floor and the face given
-    as bounds join it with their own normals; with the shadow depth 0 only the obstacle."""
+    """An obstacle seen from a sensor: points behind it along the sensor's rays, up to the
+    shadow depth, join the clearance cloud; the floor and the face given as bounds join it with
+    their own normals; with the shadow depth 0 only the obstacle."""
     centre = rock.frame.point(np.array([10.0]))[0]
     obstacle = centre + np.array([[0.0, 1.0, 1.0]])
-    sensors = np.array([centre, centre + np.array([2.0, 0.0, 0.0])])
+    sensor = centre[None]
     floor = (centre + np.array([[0.0, 0.0, -2.0]]), np.array([[0.0, 0.0, 1.0]]))
     s = TargetSurface(rock.points, rock.frame, rock.floor_depth, rock.boom_station, rock.face_station,
-                      obstacles=obstacle, sensors=sensors, bounds=floor)
+                      obstacles=obstacle, sensors=sensor, bounds=floor)
     cloud, normals = s.clearance_cloud(shadow_m=0.5, shadow_step_m=0.1)
     n = len(rock.points)
     assert np.allclose(cloud[n], floor[0][0]) and np.allclose(normals[n], floor[1][0])
     extra = cloud[n + 1 + len(obstacle):]
-    assert len(extra) == 2 * 5  # 5 steps of 0.1 m to 0.5 m, from each of the two sensors
-    for k, sensor in enumerate(sensors):
-        ray = extra[5 * k:5 * (k + 1)] - sensor
-        along = unit(obstacle[0] - sensor)
-        assert np.allclose(unit(ray), along, atol=1e-9)
-        beyond = np.linalg.norm(ray, axis=1) - np.linalg.norm(obstacle[0] - sensor)
-        np.testing.assert_allclose(beyond, 0.1 * np.arange(1, 6), atol=1e-9)
+    assert len(extra) == 5  # 5 steps of 0.1 m to 0.5 m
+    ray = extra - sensor[0]
+    assert np.allclose(unit(ray), unit(obstacle[0] - sensor[0]), atol=1e-9)
+    beyond = np.linalg.norm(ray, axis=1) - np.linalg.norm(obstacle[0] - sensor[0])
+    np.testing.assert_allclose(beyond, 0.1 * np.arange(1, 6), atol=1e-9)
     assert len(s.clearance_cloud(shadow_m=0.0)[0]) == n + 1 + len(obstacle)
+
+
+def test_a_shadow_another_scan_saw_through_is_free(rock: TargetSurface) -> None:
+    """Two sensors 1.5 m apart, 2 m in front of a plate 1.2 m wide: behind the plate's middle
+    neither sees, and its shadow is kept there; behind a lone point beside the plate, each
+    sensor's shadow is seen by the other (its lines there pass no obstacle) and dropped, but for
+    the voxel right behind the point; with one sensor all of it is kept."""
+    centre = rock.frame.point(np.array([10.0]))[0]
+    side = np.linspace(-0.6, 0.6, 25)
+    u, v = np.meshgrid(side, side)
+    plate = centre + np.column_stack([u.ravel(), np.full(u.size, 2.0), v.ravel()])
+    sensors = centre + np.array([[-0.75, 0.0, 0.0], [0.75, 0.0, 0.0]])
+    lone = centre + np.array([[3.0, 1.0, 0.0]])
+    s = TargetSurface(rock.points, rock.frame, rock.floor_depth, rock.boom_station, rock.face_station,
+                      obstacles=np.vstack([plate, lone]), sensors=sensors)
+    cloud, _ = s.clearance_cloud(shadow_m=0.5, shadow_step_m=0.1)
+    extra = cloud[len(rock.points) + len(plate) + 1:]
+    # right behind the plate's middle (hidden from both): kept
+    middle = centre + np.array([0.0, 2.3, 0.0])
+    assert np.min(np.linalg.norm(extra - middle, axis=1)) < 0.1
+    # behind the lone point the sensors' shadows part: seen past the point by the other sensor,
+    # at least half of them go (those within a voxel of the other's line through the point stay:
+    # the point's voxel hides them from it)
+    near_lone = np.linalg.norm(extra - lone[0], axis=1) < 0.6
+    assert near_lone.sum() <= 5  # of 2 × 5
+    one = TargetSurface(rock.points, rock.frame, rock.floor_depth, rock.boom_station, rock.face_station,
+                        obstacles=np.vstack([plate, lone]), sensors=sensors[:1])
+    alone = one.clearance_cloud(shadow_m=0.5, shadow_step_m=0.1)[0][len(rock.points) + len(plate) + 1:]
+    assert np.sum(np.linalg.norm(alone - lone[0], axis=1) < 0.6) == 5  # one sensor: all kept
