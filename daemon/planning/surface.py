@@ -169,8 +169,9 @@ class TargetSurface:
         """Returns that float in front of the rock around them: non-steel points more than
         ``offset_m`` nearer the centreline than the median of the rock points in their cell
         (``cell_m`` along the station and the arc) where the cell holds at least ``min_points``,
-        with no other return (nor obstacle point) within about ``alone_m``. A weak return's range noise (σ up to
-        10 cm) puts such points 0.1–0.3 m in front of the arches and the mesh, alone in the air;
+        with no other return (nor obstacle point) within about ``alone_m``. A weak return's range
+        noise (σ up to 10 cm) puts such points 0.1–0.3 m in front of the arches and the mesh,
+        alone in the air;
         an object standing out of the rock over most of a cell moves the median itself, and one
         over less has its own returns beside each other: both are kept."""
         n = len(self.points)
@@ -265,7 +266,9 @@ def _shadows(points: F64, sensors: F64, depth_m: float, step_m: float) -> F64:
     beyond the point, every ``step_m`` up to ``depth_m`` (the points thinned to one per voxel of
     ``step_m`` first: the shadow of a surface is as dense as its steps), less those another
     sensor saw past the obstacles (its line to them crosses no voxel of ``step_m`` holding an
-    obstacle point, up to a voxel before them): space one scan's rays crossed is free."""
+    obstacle point, up to half a voxel before them, so the obstacle that casts a point's shadow
+    also hides it from the other sensor where that one's line passes it): space one scan's rays
+    crossed is free."""
     cell = np.floor(points / step_m).astype(np.int64)
     _, first = np.unique(cell, axis=0, return_index=True)
     p = points[first]
@@ -282,8 +285,8 @@ def _shadows(points: F64, sensors: F64, depth_m: float, step_m: float) -> F64:
             hidden = np.ones(len(behind[i]), dtype=bool)
             for j in range(len(sensors)):
                 if j != i:
-                    hidden &= ~k.seen_from(occupied, origin, step_m, sensors[j], behind[i], step_m,
-                                           0.5 * step_m)
+                    hidden &= ~k.seen_from(occupied, origin, step_m, sensors[j], behind[i],
+                                           0.5 * step_m, 0.5 * step_m)
             behind[i] = behind[i][hidden]
     return np.concatenate(behind, axis=0)
 
