@@ -13,9 +13,7 @@ task's null space: the nozzle stays on its target while the boom bends away from
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from functools import cached_property
 from typing import Any
 
@@ -24,6 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
 from daemon.kinematics.chain import F64, REVOLUTE, Chain
+from daemon.kinematics.workers import lazy_pool
 
 _CELL_M = 0.1  # cell of the occupancy grid that answers "no rock within the bound"
 _PARALLEL_QUERIES = 1000  # more candidates than this go on two threads (fewer: handing half to the
@@ -52,17 +51,8 @@ def _search() -> Callable[..., None]:
     return nearest_in_columns
 
 
-_pool_lock = threading.Lock()
-_pool_obj: ThreadPoolExecutor | None = None
-
-
-def _pool() -> ThreadPoolExecutor:
-    """The second thread of a large batch's search (the caller's thread is the first)."""
-    global _pool_obj
-    with _pool_lock:
-        if _pool_obj is None:
-            _pool_obj = ThreadPoolExecutor(max_workers=1, thread_name_prefix="rock")
-        return _pool_obj
+# the second thread of a large batch's search (the caller's thread is the first)
+_pool = lazy_pool(1, "rock")
 
 
 def _dilate() -> Callable[..., NDArray[np.bool_]]:

@@ -57,6 +57,19 @@ def dilate_ball(cells: NDArray[np.int64], shape: NDArray[np.int64], reach: NDArr
     return near
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _gap2(d: int, u: float, cell_m: float, slack: float) -> float:
+    """The squared least distance along one axis from a query at fraction ``u`` of its cell to
+    the cell ``d`` cells away (0 for its own), less ``slack`` against rounding."""
+    if d > 0:
+        g = (d - u) * cell_m - slack
+    elif d < 0:
+        g = (-d - 1 + u) * cell_m - slack
+    else:
+        return 0.0
+    return g * g if g > 0.0 else 0.0
+
+
 @numba.njit(cache=True, nogil=True)
 def nearest_in_columns(x: F64, lo: int, hi: int, d: F64, idx: NDArray[np.int64], base: F64,
                        cell_m: float, dims: NDArray[np.int64], start: NDArray[np.int64], pts: F64,
@@ -92,19 +105,7 @@ def nearest_in_columns(x: F64, lo: int, hi: int, d: F64, idx: NDArray[np.int64],
             gy = cy + dy
             if gx < 0 or gx >= dims[0] or gy < 0 or gy >= dims[1]:
                 continue
-            g2 = 0.0
-            if dx > 0:
-                g = (dx - ux) * cell_m - slack
-                g2 += g * g if g > 0.0 else 0.0
-            elif dx < 0:
-                g = (-dx - 1 + ux) * cell_m - slack
-                g2 += g * g if g > 0.0 else 0.0
-            if dy > 0:
-                g = (dy - uy) * cell_m - slack
-                g2 += g * g if g > 0.0 else 0.0
-            elif dy < 0:
-                g = (-dy - 1 + uy) * cell_m - slack
-                g2 += g * g if g > 0.0 else 0.0
+            g2 = _gap2(dx, ux, cell_m, slack) + _gap2(dy, uy, cell_m, slack)
             if g2 >= best:
                 continue
             # cells cz + m (m > 0) are (m − uz) cells away along z, cells cz − m (m > 0) m − 1 + uz

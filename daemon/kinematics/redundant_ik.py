@@ -19,8 +19,6 @@ from __future__ import annotations
 
 import itertools
 import os
-import threading
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any
@@ -34,6 +32,7 @@ from daemon.kinematics.clearance import Clearance
 from daemon.kinematics.geometry import angle_between, unit, wrap_angle
 from daemon.kinematics.selection import nearest_equivalent
 from daemon.kinematics.settings import RedundantConfig
+from daemon.kinematics.workers import lazy_pool
 
 _STALL_WINDOW = 25
 _PLANE_MOVE = 2.0  # compiled clearance goal: a sample this far (× margin) from its look-up looks again
@@ -83,16 +82,7 @@ def _split(n: int, per_thread: int = 0) -> list[tuple[int, int]]:
     return list(itertools.pairwise(edges.tolist()))
 
 
-_pool_lock = threading.Lock()
-_pool_obj: ThreadPoolExecutor | None = None
-
-
-def _pool() -> ThreadPoolExecutor:
-    global _pool_obj
-    with _pool_lock:
-        if _pool_obj is None:
-            _pool_obj = ThreadPoolExecutor(max_workers=_WORKERS, thread_name_prefix="ik")
-        return _pool_obj
+_pool = lazy_pool(_WORKERS, "ik")
 
 
 class RedundantIK:

@@ -459,16 +459,7 @@ def plan_spray(surface: TargetSurface, solver: IKSolver, cfg: SprayConfig,
     unrouted: list[SweepingMove] = []
     timed: Timing | None = None
     tilt = np.zeros(len(geo.path))
-    if obstacles is None:
-        step("aim")
-        joints = replace(joints, q=one_branch(solver, None, geo.path.arc, geo.path.positions,
-                                              geo.path.directions, joints.q, reachable,
-                                              cfg.trajectory.max_joint_step, _asked(geo, sched, cfg),
-                                              solver.chain.max_speed * cfg.timing.limit_fraction).q)
-        step("branches")
-        transits = plan_transits(None, solver.chain, joints.q, reachable, cfg.trajectory.max_joint_step,
-                                 cfg.timing.limit_fraction, seed)
-    else:
+    if obstacles is not None:
         aimed = reaim(solver, obstacles, geo.path, joints.q, reachable, list(reason), cfg.trajectory,
                       cfg.path.standoff_m)
         if (aimed.tilt_deg > 0).any():
@@ -477,12 +468,16 @@ def plan_spray(surface: TargetSurface, solver: IKSolver, cfg: SprayConfig,
         geo = replace(geo, path=aimed.path)
         joints = replace(joints, q=aimed.q)
         reachable, reason, tilt = aimed.reachable, np.array(aimed.reason, dtype=object), aimed.tilt_deg
-        step("aim")
-        joints = replace(joints, q=one_branch(solver, obstacles, geo.path.arc, geo.path.positions,
-                                              geo.path.directions, joints.q, reachable,
-                                              cfg.trajectory.max_joint_step, _asked(geo, sched, cfg),
-                                              solver.chain.max_speed * cfg.timing.limit_fraction).q)
-        step("branches")
+    step("aim")
+    joints = replace(joints, q=one_branch(solver, obstacles, geo.path.arc, geo.path.positions,
+                                          geo.path.directions, joints.q, reachable,
+                                          cfg.trajectory.max_joint_step, _asked(geo, sched, cfg),
+                                          solver.chain.max_speed * cfg.timing.limit_fraction).q)
+    step("branches")
+    if obstacles is None:
+        transits = plan_transits(None, solver.chain, joints.q, reachable, cfg.trajectory.max_joint_step,
+                                 cfg.timing.limit_fraction, seed)
+    else:
         transits, reachable, why, unrouted, timed = _routed(geo, sched, cfg, solver.chain, obstacles,
                                                             joints.q, reachable, list(reason), seed)
         reason = np.array(why, dtype=object)

@@ -171,9 +171,33 @@ class TargetSurface:
         (``cell_m`` along the station and the arc) where the cell holds at least ``min_points``,
         with no other return (nor obstacle point) within about ``alone_m``. A weak return's range
         noise (σ up to 10 cm) puts such points 0.1–0.3 m in front of the arches and the mesh,
-        alone in the air;
-        an object standing out of the rock over most of a cell moves the median itself, and one
-        over less has its own returns beside each other: both are kept."""
+        alone in the air; an object standing out of the rock over most of a cell moves the median
+        itself, and one over less has its own returns beside each other: both are kept."""
+        return self._floating(offset_m, cell_m, min_points, alone_m, False)[0]
+
+    def floating_obstacles(self, alone_m: float) -> Mask:
+        """Perception's obstacle points alone in the air (no other return nor obstacle point
+        within about ``alone_m``): a dust speck that passed its solid test by chance (2 % of
+        the rays return from dust near the sensor; on a full 1.2 M-ray scan a few of them do).
+        An object's returns, a cable's along its line, lie a few centimetres apart."""
+        return self._floating(0.0, 1.0, 1, alone_m, True)[1]
+
+    def _floating(self, offset_m: float, cell_m: float, min_points: int, alone_m: float,
+                  obstacles: bool) -> tuple[Mask, Mask]:
+        """:meth:`floating` (none where ``offset_m`` ≤ 0) and, with ``obstacles``,
+        :meth:`floating_obstacles`, their isolation looked at in one pass over the voxels."""
+        n = len(self.points)
+        lining = self._in_front(offset_m, cell_m, min_points)
+        cand = np.flatnonzero(lining)
+        n_obs = 0 if not obstacles or self.obstacles is None else len(self.obstacles)
+        alone = _alone(self._every(), np.concatenate([cand, n + np.arange(n_obs)]), alone_m)
+        # the face, the floor and steel perception did not mark lie in front of the rock of their
+        # cell too, but as surfaces, with neighbours a few centimetres away: kept
+        lining[cand[~alone[:cand.size]]] = False
+        return lining, alone[cand.size:]
+
+    def _in_front(self, offset_m: float, cell_m: float, min_points: int) -> Mask:
+        """The median rule of :meth:`floating` alone."""
         n = len(self.points)
         rock = np.ones(n, dtype=bool) if self.steel is None else ~self.steel
         idx = np.flatnonzero(rock)
@@ -191,21 +215,7 @@ class TargetSurface:
         group = np.repeat(np.arange(len(start)), count)
         out = np.zeros(n, dtype=bool)
         out[idx[order]] = (count[group] >= min_points) & (median[group] - r[order] > offset_m)
-        # and alone in the air (the face, the floor and steel perception did not mark lie in
-        # front of the rock of their cell too, but as surfaces, with neighbours a few centimetres
-        # away)
-        cand = np.flatnonzero(out)
-        out[cand[~_alone(self._every(), cand, alone_m)]] = False
         return out
-
-    def floating_obstacles(self, alone_m: float) -> Mask:
-        """Perception's obstacle points alone in the air (no other return nor obstacle point
-        within about ``alone_m``): a dust speck that passed its solid test by chance (2 % of
-        the rays return from dust near the sensor; on a full 1.2 M-ray scan a few of them do).
-        An object's returns, a cable's along its line, lie a few centimetres apart."""
-        if self.obstacles is None or len(self.obstacles) == 0:
-            return np.zeros(0, dtype=bool)
-        return _alone(self._every(), len(self.points) + np.arange(len(self.obstacles)), alone_m)
 
     def _every(self) -> F64:
         return self.points if self.obstacles is None else np.vstack([self.points, self.obstacles])
@@ -228,7 +238,8 @@ class TargetSurface:
         no ray had seen, and met the duct's far side.) The floor and the face (``bounds``) are
         kept clear of as the lining is."""
         points, normals = self.points, self.inward_normals()
-        drop = self.floating(floating_offset_m, floating_cell_m, floating_min_points, floating_alone_m)
+        drop, lone = self._floating(floating_offset_m, floating_cell_m, floating_min_points,
+                                    floating_alone_m, floating_offset_m > 0.0)
         if drop.any():
             points, normals = points[~drop], normals[~drop]
         if self.bounds is not None:
@@ -236,8 +247,8 @@ class TargetSurface:
         if self.obstacles is None or len(self.obstacles) == 0:
             return points, normals
         obs = self.obstacles
-        if floating_offset_m > 0.0:
-            obs = obs[~self.floating_obstacles(floating_alone_m)]
+        if lone.size:
+            obs = obs[~lone]
         if shadow_m > 0.0 and self.sensors is not None and len(obs):
             obs = np.vstack([obs, _shadows(obs, self.sensors, shadow_m, shadow_step_m)])
         towards = unit(self.frame.point(self.frame.coords(obs)[0]) - obs)
@@ -294,6 +305,7 @@ def _shadows(points: F64, sensors: F64, depth_m: float, step_m: float) -> F64:
 def _alone(points: F64, cand: NDArray[np.int64], cell_m: float) -> NDArray[np.bool_]:
     """Of the points ``cand`` of ``points``, which have no other point in their voxel of
     ``cell_m`` nor in the 26 round it (vectorised: the voxels' keys sorted once)."""
+    cand = cand.astype(np.int64)
     if cand.size == 0:
         return np.zeros(0, dtype=bool)
     vox = np.floor(points / cell_m).astype(np.int64)

@@ -3,6 +3,8 @@ inside an obstacle is sprayed from beside it, its axis tilted about the same spo
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 import pytest
 
@@ -11,7 +13,7 @@ from daemon.kinematics.chain import Chain
 from daemon.kinematics.solve import IKSolver
 from daemon.planning.aim import reaim, tilted
 from daemon.planning.plan import Plan, plan_spray
-from daemon.planning.settings import SprayConfig
+from daemon.planning.settings import SprayConfig, TrajectoryConfig
 from daemon.planning.sources import surface_from_truth
 from daemon.planning.surface import TargetSurface
 from daemon.planning.trajectory import Obstacles
@@ -34,6 +36,18 @@ def surface(cfg: Config) -> TargetSurface:
 @pytest.fixture(scope="module")
 def plan(surface: TargetSurface, chain: Chain, cfg: Config, short: SprayConfig) -> Plan:
     return plan_spray(surface, IKSolver(chain, cfg.machine.ik), short)
+
+
+def _with_block(surface: TargetSurface, block: np.ndarray, tc: TrajectoryConfig) -> Obstacles:
+    """The surface's clearance cloud with a block of points (normals down) added."""
+    cloud, normals = surface.clearance_cloud()
+    return Obstacles(np.vstack([cloud, block]), np.vstack([normals, np.tile([0.0, 0.0, -1.0], (len(block), 1))]), tc)
+
+
+def _in_block(plan: Plan, holes: Sequence[int] | np.ndarray) -> list[str | None]:
+    """The plan's reasons, the holes' said to be in the block."""
+    inside = {int(i) for i in np.atleast_1d(holes)}
+    return ["clearance: the nozzle is in the block" if i in inside else r for i, r in enumerate(plan.reason)]
 
 
 def test_tilted_axes_are_unit_at_the_tilt_and_spread_round_the_axis() -> None:
@@ -61,12 +75,10 @@ def test_a_point_whose_nozzle_place_is_in_an_obstacle_is_sprayed_from_beside_it(
     ok = plan.reachable.copy()
     holes = np.flatnonzero(ok)[[20, 21, 22]]
     block = cube(P[holes], 0.15, 7)
-    cloud, normals = surface.clearance_cloud()
-    obst = Obstacles(np.vstack([cloud, block]), np.vstack([normals, np.tile([0.0, 0.0, -1.0], (len(block), 1))]), tc)
+    obst = _with_block(surface, block, tc)
     assert not obst.check(chain, q[holes])[0].any()
     ok[holes] = False
-    reason: list[str | None] = ["clearance: the nozzle is in the block" if i in holes else r
-                                for i, r in enumerate(plan.reason)]
+    reason = _in_block(plan, holes)
     solver = IKSolver(chain, cfg.machine.ik)
     out = reaim(solver, obst, plan.path, q, ok, reason, tc, plan.standoff_m)
     others = np.setdiff1d(np.arange(len(P)), holes)
@@ -112,12 +124,10 @@ def test_a_run_of_holes_is_re_aimed_gradually_from_its_ends(
     run = np.flatnonzero(ok)[20:26]
     assert np.all(np.diff(run) == 1) and len(set(plan.path.arc[run[0] - 1:run[-1] + 2])) == 1
     block = cube(P[run], 0.1, 7)
-    cloud, normals = surface.clearance_cloud()
-    obst = Obstacles(np.vstack([cloud, block]), np.vstack([normals, np.tile([0.0, 0.0, -1.0], (len(block), 1))]), tc)
+    obst = _with_block(surface, block, tc)
     assert not obst.check(chain, q[run])[0].any()
     ok[run] = False
-    reason: list[str | None] = ["clearance: the nozzle is in the block" if i in run else r
-                                for i, r in enumerate(plan.reason)]
+    reason = _in_block(plan, run)
     out = reaim(IKSolver(chain, cfg.machine.ik), obst, plan.path, q, ok, reason, tc, plan.standoff_m)
     assert out.reachable[run].all() and np.all(out.tilt_deg[run] > 0)
     span = np.arange(run[0] - 1, run[-1] + 2)
@@ -136,11 +146,9 @@ def test_a_hole_no_aim_leans_clear_of_says_so(plan: Plan, surface: TargetSurface
     ok = plan.reachable.copy()
     hole = int(np.flatnonzero(ok)[20])
     block = cube((P[hole] + S[hole]) / 2.0, 0.6, 13)
-    cloud, normals = surface.clearance_cloud()
-    obst = Obstacles(np.vstack([cloud, block]), np.vstack([normals, np.tile([0.0, 0.0, -1.0], (len(block), 1))]), tc)
+    obst = _with_block(surface, block, tc)
     ok[hole] = False
-    reason: list[str | None] = ["clearance: the nozzle is in the block" if i == hole else r
-                                for i, r in enumerate(plan.reason)]
+    reason = _in_block(plan, [hole])
     out = reaim(IKSolver(chain, cfg.machine.ik), obst, plan.path, q, ok, reason, tc, plan.standoff_m)
     assert not out.reachable[hole]
     assert out.reason[hole] == ("clearance: the nozzle is in the block; re-aimed up to 30°: no aim keeps "
