@@ -61,7 +61,7 @@ from daemon.planning.surface import (
     target_region,
 )
 from daemon.planning.timing import Timing, pass_trajectory, time_path
-from daemon.planning.trajectory import JointPath, Obstacles, solve_joints
+from daemon.planning.trajectory import JointPath, Obstacles, solve_joints, warm_kernels
 from daemon.planning.transit import (
     Detours,
     SweepingMove,
@@ -386,6 +386,7 @@ def warm_planner(solver: IKSolver, dep: DepositionConfig) -> None:
     install, compiles them (seconds), which a plan should not pay."""
     solver.warm()
     kernels().warm()  # the grid's and the stand-off probe's
+    warm_kernels()  # the obstacles' look-up
     one = Samples(np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]]), np.ones(1))
     deposit(one, np.array([[0.0, 0.0, 1.0]]), np.array([[0.0, 0.0, -1.0]]), dep, 1.0)
 
@@ -446,6 +447,7 @@ def plan_spray(surface: TargetSurface, solver: IKSolver, cfg: SprayConfig,
         sched = plan_schedule(geo, cfg, required is not None)
         step("schedule")
         obstacles = None if building is None else building.result()
+        step("obstacles")  # the wait for them, if the geometry was done first
     joints = solve_joints(solver, geo.path, geo.grid.frame, cfg.trajectory, seed, obstacles)
     step("ik")
     reachable = joints.reachable.copy()

@@ -30,13 +30,13 @@ with ``reachable = False`` and a reason: they are holes in the coverage, never d
 from __future__ import annotations
 
 from dataclasses import dataclass
+from types import ModuleType
 
 import numpy as np
 from numpy.typing import NDArray
 
 from daemon.kinematics.chain import Chain
 from daemon.kinematics.clearance import Clearance, LinkSampler, RockCloud
-from daemon.kinematics.geometry import least_per_group
 from daemon.kinematics.solve import IKSolver
 from daemon.planning.path import SprayPath
 from daemon.planning.settings import TrajectoryConfig
@@ -47,6 +47,19 @@ _CLEARANCE_BUFFER = 1.25
 # from _BEHIND_FROM (not behind) to _BEHIND_TO (behind); and the last share of the search bound
 # over which being behind fades out
 _BEHIND_FROM, _BEHIND_TO, _BEHIND_FADE = 0.6, 0.8, 0.3
+
+
+def _kernels() -> ModuleType:
+    """The look-up's compiled kernels (obstacles_jit.py), imported on first use (numba takes
+    ~0.5 s to import)."""
+    from daemon.planning import obstacles_jit
+
+    return obstacles_jit
+
+
+def warm_kernels() -> None:
+    """Load the look-up's compiled kernels now (see plan.warm_planner)."""
+    _kernels().warm()
 
 
 @dataclass
@@ -140,19 +153,33 @@ class Obstacles:
         return got[:, 0].copy(), got[:, 1].copy(), got[:, 2].astype(np.int64)
 
     def _look_up(self, chain: Chain, q: F64) -> tuple[F64, F64, NDArray[np.int64]]:
-        n = len(q)
+        """The margins of postures q (N, n) looked up (see :meth:`margins`): the signed gaps at
+        the link samples (:meth:`_gaps`), then the links between their samples where they pass
+        near the cloud (distances there, not signed: whether a point lies behind the rock is the
+        samples' to say; at points that depend on how near the ends are it would come and go
+        with the posture, and a move looked at posture by posture would step over it).
+
+        A point of a piece of length ℓ is within ℓ/2 of an end, so it keeps at least the nearer
+        end's distance less ℓ/2 from every cloud point: a piece whose ends are both farther than
+        1.5 link clearances plus ℓ/2 stays clear of anything a check compares (the link
+        clearance, with a posture sampling's slack: at most 1.42 of it), and is not looked at;
+        nor is one that could not come nearer than the posture's smallest gap so far. The others
+        are looked up at points at most ``link_piece_m`` apart along them: a thin object (a
+        cable, a bolt) across a link between two samples, at L from it, is then at most
+        √(L² + (link_piece_m / 2)²) from a point looked at (0.103 m for L = 0.1 m at 0.05 m)."""
+        k = _kernels()
         sampler = self._sampler(chain)
-        pts = np.transpose(sampler(q), (1, 0, 2))  # (N, S, 3): the link samples, the nozzle tip last
-        S = pts.shape[1]
-        d, gap = self._gaps(pts.reshape(-1, 3))
-        d, gap = d.reshape(n, S), gap.reshape(n, S)
-        worst = np.argmin(gap, axis=1)
-        low = gap[np.arange(n), worst]
-        piece, piece_gap = self._between(pts, d, low)
-        lower = piece_gap < low
-        low = np.where(lower, piece_gap, low)
-        # a piece lies on the segment of the sample it ends at
-        worst = np.where(lower, piece + 1, worst)
+        pts = np.ascontiguousarray(np.transpose(sampler(q), (1, 0, 2)))  # (N, S, 3), the nozzle tip last
+        n, S = pts.shape[:2]
+        d, idx = self.rock.nearest(pts.reshape(-1, 3))
+        d, idx = d.reshape(n, S), idx.reshape(n, S)
+        _, low, worst = k.sample_gaps(pts, d, idx, self.rock.points, self.rock.normals, self.bound,
+                                      _BEHIND_FROM, _BEHIND_TO, _BEHIND_FADE)
+        between, owner, piece = k.piece_points(pts, d, low, self.cfg.link_piece_m,
+                                               1.5 * self.cfg.link_clearance_m)
+        if len(between):
+            g = np.minimum(self.rock.nearest(between)[0], self.bound)
+            k.lower_by_pieces(g, owner, piece, low, worst)  # a piece lies on the segment of the sample it ends at
         return np.minimum(d[:, -1], self.bound), low, sampler.seg[worst]
 
     def _gaps(self, x: F64) -> tuple[F64, F64]:
@@ -160,57 +187,16 @@ class Obstacles:
         capped at the bound: −d where the point lies behind its nearest cloud point (its offset
         from it against that point's inward normal, at least 0.8 d), +d where it does not (at
         most 0.6 d), and in between, and between 70 % of the search bound and the bound, the gap
-        goes over from one to the other in proportion. (A sign that flipped at one angle and at
-        the bound made slivers a few millimetres wide where a point 0.4–0.5 m from the duct
-        counted as behind it; a move looked at posture by posture, 5 cm of link travel apart,
-        stepped over them. Gradual, they are as wide as the move is long.)"""
+        goes over from one to the other in proportion (obstacles_jit.sample_gaps). (A sign that
+        flipped at one angle and at the bound made slivers a few millimetres wide where a point
+        0.4–0.5 m from the duct counted as behind it; a move looked at posture by posture, 5 cm
+        of link travel apart, stepped over them. Gradual, they are as wide as the move is
+        long.)"""
+        x = np.ascontiguousarray(x, dtype=float)
         d, idx = self.rock.nearest(x)
-        near = np.isfinite(d)
-        into = np.zeros(len(x))  # the offset against the normal, as a share of the distance
-        into[near] = -self.rock.offsets(x[near], idx[near]) / np.maximum(d[near], 1e-12)
-        cone = np.clip((into - _BEHIND_FROM) / (_BEHIND_TO - _BEHIND_FROM), 0.0, 1.0)
-        depth = np.clip((self.bound - np.where(near, d, self.bound)) / (_BEHIND_FADE * self.bound), 0.0, 1.0)
-        return d, np.minimum(d * (1.0 - 2.0 * cone * depth), self.bound)
-
-    def _between(self, pts: F64, d: F64, low: F64) -> tuple[NDArray[np.int64], F64]:
-        """The links between their samples, where they pass near the cloud: for postures' samples
-        pts (N, S, 3) at distances d (N, S), each posture's smallest gap on the pieces between
-        consecutive samples (inf where none was looked at; the distance to the cloud, not signed)
-        and that piece (its first sample).
-
-        A point of a piece of length ℓ is within ℓ/2 of an end, so it keeps at least the nearer
-        end's distance less ℓ/2 from every cloud point: a piece whose ends are both farther than
-        1.5 link clearances plus ℓ/2 stays clear of anything a check compares (the link
-        clearance, with a posture sampling's slack: at most 1.42 of it), and is not looked at;
-        nor is one that could not come nearer than the posture's smallest gap so far, ``low``.
-        The others are looked up at points at most ``link_piece_m`` apart along them: a thin
-        object (a cable, a bolt) across a link between two samples, at L from it, is then at
-        most √(L² + (link_piece_m / 2)²) from a point looked at (0.103 m for L = 0.1 m at
-        0.05 m)."""
-        n = len(pts)
-        a, b = pts[:, :-1], pts[:, 1:]
-        ell = np.linalg.norm(b - a, axis=2)
-        end = np.minimum(d[:, :-1], d[:, 1:])
-        step = self.cfg.link_piece_m
-        rows, cols = np.nonzero((ell > step) & (end < 1.5 * self.cfg.link_clearance_m + 0.5 * ell)
-                                & (end - 0.5 * ell < low[:, None]))
-        out = np.full(n, np.inf)
-        which = np.zeros(n, dtype=np.int64)
-        if rows.size == 0:
-            return which, out
-        m = np.ceil(ell[rows, cols] / step).astype(np.int64)  # pieces of each; m − 1 points inside
-        piece = np.repeat(np.arange(len(rows)), m - 1)
-        k = np.arange(len(piece)) - np.repeat(np.cumsum(m - 1) - (m - 1), m - 1) + 1
-        f = (k / m[piece])[:, None]
-        pa, pb = a[rows, cols][piece], b[rows, cols][piece]
-        # their distance only: whether a point lies behind the rock is the samples' to say (at
-        # points that depend on how near the ends are it would come and go with the posture,
-        # and a move looked at posture by posture would step over it)
-        g = np.minimum(self.rock.nearest(pa + f * (pb - pa))[0], self.bound)
-        first = least_per_group(rows[piece], g)
-        out[rows[piece][first]] = g[first]
-        which[rows[piece][first]] = cols[piece][first]
-        return which, out
+        gap = _kernels().sample_gaps(x[None], d[None], idx[None], self.rock.points, self.rock.normals,
+                                     self.bound, _BEHIND_FROM, _BEHIND_TO, _BEHIND_FADE)[0]
+        return d, gap[0]
 
     def _sampler(self, chain: Chain) -> LinkSampler:
         """The points looked at along ``chain``'s links (``link_sample_m`` apart at most), the same

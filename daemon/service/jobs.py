@@ -56,7 +56,7 @@ from daemon.service.settings import JobsConfig
 from drivers.lidar.scan import Scan
 
 # the planner's steps in the order plan_spray reports them (for the progress bar)
-PLAN_STEPS = ("grid", "slicing", "path", "schedule", "ik", "clearance", "aim", "branches", "routing",
+PLAN_STEPS = ("grid", "slicing", "path", "schedule", "obstacles", "ik", "clearance", "aim", "branches", "routing",
               "timing", "deposition")
 
 

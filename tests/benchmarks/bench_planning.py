@@ -172,7 +172,7 @@ def report_plan(name: str, plan: Plan, world: World, chain: Chain, normals: True
     j = int(np.argmax(step))
     geo_t = sum(timer.t.get(k, 0.0) for k in ("grid", "slicing", "path", "schedule", "timing",
                                               "deposition"))
-    ik_t = sum(timer.t.get(k, 0.0) for k in ("ik", "clearance", "aim", "routing"))
+    ik_t = sum(timer.t.get(k, 0.0) for k in ("ik", "clearance", "aim", "branches", "routing"))
     print(f"{name}: section {plan.region.start:.2f}…{plan.region.end:.2f} m, {len(plan.path.arcs)} "
           f"arcs, {len(plan.path)} points per pass, spacing {plan.schedule.spacing:.3f} m, "
           f"{plan.passes} passes")
@@ -233,7 +233,8 @@ def report_plan(name: str, plan: Plan, world: World, chain: Chain, normals: True
           f"{plan.timing.accel_ratio * 100:.0f} % of the limits")
     print(f"  planning time {min(totals):.2f} s, fastest of {len(totals)} runs (all: "
           + ", ".join(f"{t:.2f}" for t in totals) + f" s): geometry, schedule, timing and "
-          f"deposition {geo_t:.2f} s, IK, clearance, re-aiming and routing {ik_t:.2f} s   (target ≤ 1 s); "
+          f"deposition {geo_t:.2f} s, waiting for the obstacles {timer.t.get('obstacles', 0.0):.2f} s, "
+          f"IK, clearance, re-aiming, branches and routing {ik_t:.2f} s   (target ≤ 1 s); "
           + ", ".join(f"{k} {v:.2f}" for k, v in timer.t.items()))
     why: dict[str, int] = {}
     for r in plan.reason:
