@@ -33,6 +33,7 @@ _SEARCH_CELLS = 3  # cells of the nearest-point search per search bound at most 
 _SEARCH_VOXELS = 2.5  # and a search cell at least this many of the thinning's cells (the IK goal's
 # 10 cm subset: 0.8–1.0 µs at 2–2.5 cells per bound, 1.2 at 3 and at 4)
 _MAX_CELLS = 2_000_000  # at most this many search cells (16 MB of offsets)
+_MAX_BOUND_M = 15.0  # the ball's squared gaps in cells then stay within the dilation's 16 bits
 _LEAF = 32  # k-d tree leaf size (the tree is only built for callers that ask for it)
 
 
@@ -62,21 +63,21 @@ def _dilate() -> Callable[..., NDArray[np.bool_]]:
     return dilate_ball
 
 
-def _ball_reach(bound: float) -> NDArray[np.int64]:
-    """For cell offsets |dx|, |dy| (the table's indices): the largest |dz| at which a cell can
-    hold a point within ``bound`` of a point in the centre cell, −1 where none can. Two cells
-    whose indices differ by d along an axis are at least (|d| − 1) cells apart along it."""
+def _ball(bound: float) -> tuple[NDArray[np.int64], int]:
+    """The ball of cells that can hold a point within ``bound`` of a point in the centre cell:
+    the offsets (dx, dy, dz) with cost[|dx|] + cost[|dy|] + cost[|dz|] ≤ limit, the cost along an
+    axis the squared least gap in cells (two cells whose indices differ by d along an axis are at
+    least |d| − 1 cells apart along it) and the limit the squared bound in cells (less rounding)."""
     r = int(np.floor(bound / _CELL_M)) + 1
-    gap = np.maximum(np.arange(r + 1) - 1, 0) ** 2
-    room = (bound / _CELL_M) ** 2 * (1.0 + 1e-9) - (gap[:, None] + gap[None, :])
-    return np.where(room >= 0.0, 1 + np.floor(np.sqrt(np.maximum(room, 0.0))), -1).astype(np.int64)
+    limit = int(np.floor((bound / _CELL_M) ** 2 * (1.0 + 1e-9)))
+    return np.maximum(np.arange(r + 1) - 1, 0) ** 2, limit
 
 
 def warm_kernels(chain: Chain) -> None:
     """Load the compiled screen, search and link samples now (see IKSolver.warm)."""
     _screen()(np.zeros((1, 3)), np.zeros(3), 1.0, np.zeros(3, dtype=np.int64),
               np.zeros(3, dtype=np.int64), np.zeros(1, dtype=bool))
-    _dilate()(np.full((1, 3), 2, dtype=np.int64), np.full(3, 5, dtype=np.int64), _ball_reach(_CELL_M))
+    _dilate()(np.full((1, 3), 2, dtype=np.int64), np.full(3, 5, dtype=np.int64), *_ball(_CELL_M))
     one = np.zeros((1, 3))
     rock = RockCloud(one, np.array([[0.0, 0.0, 1.0]]), 0.1, 0.5)
     rock.nearest(one)
@@ -93,13 +94,16 @@ class RockCloud:
     rock answers those first: two cells whose indices differ by d along an axis are at least
     |d| − 1 cells apart along it, so a point can lie within the bound of a rock point only in a
     cell whose gap to that point's cell, √Σ(|d| − 1)², is within the bound. The occupied cells
-    dilated by that ball (compiled, column by column) mark every cell a query must look further
-    from; the others are beyond the bound, exactly. (The box of cells within reach along each
+    dilated by that ball (compiled: the least sum of the gaps² is a separable minimum, one pass
+    along each axis) mark every cell a query must look further from; the others are beyond the
+    bound, exactly. (The box of cells within reach along each
     axis, a separable maximum filter, is cheaper to build but passes the box's corners: on a
     one-scan plan's 1.07 M queries of the IK's goal, 250 k went to the tree with 0.15 m cells
     and a box, 165 k with 0.1 m cells and the ball, of which 124 k have rock within the bound.)
     ``grid``: the occupancy grid (origin, shape, occupied cells, padding) of a cloud these points
-    are a subset of (a superset's cells screen a subset as well), instead of computing one.
+    are a subset of (a superset's cells screen a subset as well), instead of computing one;
+    ``near``: that grid's dilation by this bound's ball, where known (a subset with the same
+    ball shares it).
 
     The queries the screen passes search the points sorted into cells of a third of the bound or
     2.5 voxels (compiled, clearance_jit.nearest_in_columns): columns of cells along z, nearest first, each
@@ -109,7 +113,8 @@ class RockCloud:
     """
 
     def __init__(self, points: ArrayLike, normals: ArrayLike, voxel_m: float, bound_m: float,
-                 grid: tuple[F64, NDArray[np.int64], NDArray[np.int64], int] | None = None):
+                 grid: tuple[F64, NDArray[np.int64], NDArray[np.int64], int] | None = None,
+                 near: NDArray[np.bool_] | None = None):
         pts = np.asarray(points, dtype=float)
         nrm = np.asarray(normals, dtype=float)
         if pts.ndim != 2 or pts.shape[1:] != (3,) or nrm.shape != pts.shape or len(pts) == 0:
@@ -127,15 +132,17 @@ class RockCloud:
         self.points = pts[first]
         self.normals = nrm[first] / np.linalg.norm(nrm[first], axis=1, keepdims=True)
         self.bound = float(bound_m)
-        if not (np.isfinite(self.bound) and self.bound > 0.0):
-            raise ValueError(f"the rock's search bound must be positive and finite, got {bound_m}")
+        if not (np.isfinite(self.bound) and 0.0 < self.bound <= _MAX_BOUND_M):
+            raise ValueError(f"the rock's search bound must be positive and at most {_MAX_BOUND_M} m, "
+                             f"got {bound_m}")
         self._cells(max(self.bound / _SEARCH_CELLS, _SEARCH_VOXELS * float(voxel_m)))
-        reach = _ball_reach(self.bound)
-        if grid is None or grid[3] <= len(reach):
+        self._ball = ball = _ball(self.bound)
+        if grid is None or grid[3] <= len(ball[0]):
+            near = None
             # padding beyond the reach keeps the grid's border cells never near; a point outside
             # the grid is clipped into it, which only brings it nearer every rock point, so the
             # screen stays exact for any bound
-            pad = max(int(np.ceil(_GRID_PAD_M / _CELL_M)), len(reach)) + 1
+            pad = max(int(np.ceil(_GRID_PAD_M / _CELL_M)), len(ball[0])) + 1
             origin = self.points.min(axis=0) - pad * _CELL_M
             cells = np.floor((self.points - origin) / _CELL_M).astype(np.int64)
             shape = cells.max(axis=0) + pad + 1
@@ -144,7 +151,7 @@ class RockCloud:
             grid = origin, shape, cells[first], pad
         self.grid = grid
         self.origin = np.ascontiguousarray(grid[0], dtype=float)
-        self.near = _dilate()(grid[2], grid[1], reach)
+        self.near = _dilate()(grid[2], grid[1], *ball) if near is None else near
         self._near_flat = self.near.ravel()
         self._strides = np.array([self.near.shape[1] * self.near.shape[2], self.near.shape[2], 1],
                                  dtype=np.int64)
@@ -183,8 +190,13 @@ class RockCloud:
         return cKDTree(self.points, leafsize=_LEAF, balanced_tree=False)
 
     def subset(self, voxel_m: float, bound_m: float) -> RockCloud:
-        """The same rock thinned to ``voxel_m`` with another search bound, sharing the occupancy grid."""
-        return RockCloud(self.points, self.normals, voxel_m, bound_m, self.grid)
+        """The same rock thinned to ``voxel_m`` with another search bound, sharing the occupancy
+        grid, and its dilation where the bounds' balls are the same (the planner's obstacles and
+        the IK's clearance goal both search 0.5 m)."""
+        cost, limit = _ball(bound_m)
+        same = limit == self._ball[1] and np.array_equal(cost, self._ball[0])
+        return RockCloud(self.points, self.normals, voxel_m, bound_m, self.grid,
+                         self.near if same else None)
 
     def offsets(self, x: F64, idx: NDArray[np.int64]) -> F64:
         """For points x (K, 3) and their nearest rock points idx (K,, all within the bound): the

@@ -41,20 +41,55 @@ def near_points(x: F64, origin: F64, inv_cell: float, last: NDArray[np.int64],
 
 
 @numba.njit(cache=True, nogil=True)
-def dilate_ball(cells: NDArray[np.int64], shape: NDArray[np.int64], reach: NDArray[np.int64]) -> NDArray[np.bool_]:
-    """The cells (a grid of ``shape``) within reach of an occupied cell ``cells`` (K, 3): cell
-    c + (dx, dy, dz) for |dz| ≤ reach[|dx|, |dy|] (−1: none), a ball's columns; the grid's border
-    is never reached (the caller pads it)."""
-    near = np.zeros((shape[0], shape[1], shape[2]), dtype=np.bool_)
-    r = reach.shape[0] - 1
+def dilate_ball(cells: NDArray[np.int64], shape: NDArray[np.int64], cost: NDArray[np.int64],
+                limit: int) -> NDArray[np.bool_]:
+    """The cells (a grid of ``shape``) of the ball round the occupied cells ``cells`` (K, 3):
+    those at an offset (dx, dy, dz) from one with cost[|dx|] + cost[|dy|] + cost[|dz|] ≤ ``limit``
+    (|d| < len(cost)), within the grid.
+
+    A sum of costs per axis is a separable minimum: the least cost along z from the occupied
+    cells, then along y, then along x, each a pass over the grid's rows along z (contiguous, in
+    16-bit lanes) instead of writing every occupied cell's ~1 000-cell ball (most cells of a
+    shell's dilation are written by dozens of its cells)."""
+    nx, ny, nz = shape[0], shape[1], shape[2]
+    r = cost.shape[0] - 1
+    cap = np.uint16(limit + 1)  # any cost above the limit is as good as this (sums stay in 16 bits)
+    c16 = np.empty(r + 1, dtype=np.uint16)
+    for d in range(r + 1):
+        c16[d] = min(cost[d], limit + 1)
+    along_z = np.full((nx, ny, nz), cap, dtype=np.uint16)
     for k in range(cells.shape[0]):
         x, y, z = cells[k, 0], cells[k, 1], cells[k, 2]
-        for dx in range(-r, r + 1):
-            for dy in range(-r, r + 1):
-                h = reach[abs(dx), abs(dy)]
-                if h >= 0:
-                    near[x + dx, y + dy, z - h:z + h + 1] = True
-    return near
+        for dz in range(max(-r, -z), min(r, nz - 1 - z) + 1):
+            c = c16[abs(dz)]
+            if c < along_z[x, y, z + dz]:
+                along_z[x, y, z + dz] = c
+    # a plane of x at a time, as one loop of ny·nz (the sums kept in 16 bits, numba would widen
+    # them to 64; the indices non-negative, no wrap-around check): the loops vectorise
+    plane = ny * nz
+    src = along_z.reshape(nx, plane)
+    along_y = np.full((nx, plane), cap, dtype=np.uint16)
+    for x in range(nx):
+        for dy in range(max(-r, 1 - ny), min(r, ny - 1) + 1):
+            # rows y and y + dy, both inside the grid
+            n, c = (ny - abs(dy)) * nz, c16[abs(dy)]
+            out = along_y[x, max(0, -dy) * nz:max(0, -dy) * nz + n]
+            row = src[x, max(0, dy) * nz:max(0, dy) * nz + n]
+            for i in range(n):
+                out[i] = min(out[i], np.uint16(row[i] + c))
+    near = np.zeros((nx, plane), dtype=np.bool_)
+    least = np.empty(plane, dtype=np.uint16)
+    top = np.uint16(limit)
+    for x in range(nx):
+        least[:] = cap
+        for dx in range(max(-r, -x), min(r, nx - 1 - x) + 1):
+            row, c = along_y[x + dx], c16[abs(dx)]
+            for i in range(plane):
+                least[i] = min(least[i], np.uint16(row[i] + c))
+        hit = near[x]
+        for i in range(plane):
+            hit[i] = least[i] <= top
+    return near.reshape(nx, ny, nz)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")

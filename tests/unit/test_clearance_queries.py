@@ -143,8 +143,9 @@ def test_a_small_bound_on_a_wide_cloud_answers_as_the_tree() -> None:
     assert np.isfinite(d).sum() > 1000
 
 
-def test_a_bound_that_is_not_positive_is_an_error() -> None:
-    """A zero, negative or NaN search bound is refused with a message naming it."""
-    for bad in (0.0, -0.5, float("nan")):
+def test_a_bound_that_is_not_positive_or_too_large_is_an_error() -> None:
+    """A zero, negative, NaN, infinite or too large (beyond the dilation's 16-bit sums) search
+    bound is refused with a message naming it."""
+    for bad in (0.0, -0.5, float("nan"), float("inf"), clearance._MAX_BOUND_M * 1.01):
         with pytest.raises(ValueError, match="search bound"):
             cloud(np.zeros((1, 3)), 0.05, bad)
