@@ -34,7 +34,16 @@ from daemon.perception.frame import pose_of, transform
 from daemon.perception.pipeline import process_scan
 from daemon.perception.scans import perceive
 from daemon.planning.deposition import footprint_sigma
-from daemon.planning.plan import Plan, lay_layer, plan_geometry, plan_schedule, plan_spray, warm_planner
+from daemon.planning.plan import (
+    LayerStats,
+    Plan,
+    lay_layer,
+    layer_stats,
+    plan_geometry,
+    plan_schedule,
+    plan_spray,
+    warm_planner,
+)
 from daemon.planning.settings import SprayConfig, TrajectoryConfig
 from daemon.planning.sources import TruthFrame, surface_from_scan, surface_from_truth
 from daemon.planning.surface import TargetSurface, lining_angle
@@ -142,6 +151,35 @@ def true_clearance(world: World, program: SprayProgram, chain: Chain, traj: Traj
     names = {v: n for n, v in LABEL.items()}
     return (float(links.min()), int(np.sum(links.min(axis=1) < traj.link_clearance_m)), float(tip.min()),
             int(np.sum(tip < traj.nozzle_clearance_m)), names.get(int(label[k]), "?"))
+
+
+def hidden_by_obstacles(world: World, plan: Plan, traj: TrajectoryConfig, standoff_m: float,
+                        tilt_deg: float, tilts: int = 7, azimuths: int = 24) -> np.ndarray:
+    """Which cells of the plan's target (its grid, ``plan.mask`` order) no aim within
+    ``tilt_deg`` of the normal can spray past the TRUE duct, people and vehicles: along every aim
+    (``tilts`` tilts from 0 to the limit at ``azimuths`` azimuths, denser than the planner's
+    search) the nozzle at the stand-off is within the nozzle clearance of one, or the straight
+    jet from it to the cell crosses one. The jet's own clearance is not asked, so this is at
+    most what a plan must leave bare."""
+    scene = caster(world, ("duct", "person", "vehicle"))
+    cells, normals, _ = plan.grid.cells(plan.mask)
+    f32 = np.float32
+    near = scene.compute_distance(o3d.core.Tensor.from_numpy(cells.astype(f32))).numpy()
+    idx = np.flatnonzero(near < standoff_m + traj.nozzle_clearance_m)
+    c, n = cells[idx], normals[idx]
+    a = unit(np.cross(n, np.array([0.0, 0.0, 1.0])))
+    b = np.cross(n, a)
+    blocked = np.ones(len(idx), dtype=bool)
+    for t in np.radians(np.linspace(0.0, tilt_deg, tilts)):
+        for ph in 2.0 * np.pi * np.arange(azimuths if t > 0 else 1) / azimuths:
+            d = np.cos(t) * n + np.sin(t) * (np.cos(ph) * a + np.sin(ph) * b)
+            nozzle = c + standoff_m * d
+            jet = standoff(scene, c + 0.01 * d, d) >= standoff_m - 0.01
+            room = scene.compute_distance(o3d.core.Tensor.from_numpy(nozzle.astype(f32))).numpy()
+            blocked &= ~(jet & (room >= traj.nozzle_clearance_m))
+    hidden = np.zeros(len(cells), dtype=bool)
+    hidden[idx] = blocked
+    return hidden
 
 
 def in_target(plan: Plan, frame: TruthFrame, floor_depth: float) -> np.ndarray:
@@ -285,6 +323,31 @@ def main() -> None:
     plan, timer, totals = timed_plan(surf, solver, sc)
     ref = report_plan("true rock (3.1 cm samples)", plan, world, chain, normals, timer, False, tol, totals,
                       sc.trajectory)
+
+    # 1b. what the duct (and the people, the vehicle) hide from the nozzle: the most any plan can
+    # cover here and about the least CV it can reach, whatever the perception
+    _, _, area = plan.grid.cells(plan.mask)
+    layer = plan.predicted_mm[plan.mask]
+    need = plan.required_mm[plan.mask]
+    dep = sc.deposition
+
+    def bare(hidden: np.ndarray) -> LayerStats:
+        return layer_stats(np.where(hidden, 0.0, layer), need, area, tol, dep.covered_fraction,
+                           plan.region.length)
+
+    whole = bare(np.zeros(len(area), dtype=bool))
+    limit = sc.trajectory.reaim_max_tilt_deg
+    print(f"what the true duct, people and vehicle hide from the nozzle on the true rock's target "
+          f"({area.sum():.1f} m²; the true rock's layer over the same cells: covered "
+          f"{whole.covered * 100:.2f} %, CV {whole.cv * 100:.2f} %)")
+    for tilt in (0.0, limit, 45.0):
+        hidden = hidden_by_obstacles(world, plan, sc.trajectory, sc.path.standoff_m, tilt)
+        st = bare(hidden)
+        print(f"  no aim within {tilt:2.0f}° of the normal clear: {np.sum(area[hidden]) / area.sum() * 100:5.2f} % "
+              f"({np.sum(area[hidden]):.2f} m²); that left bare in the true rock's layer: covered "
+              f"{st.covered * 100:.2f} %, CV {st.cv * 100:.2f} %"
+              + ("   (the configured tilt limit: the most a plan can cover here, about the least CV)"
+                 if tilt == limit else ""))
 
     # 2. IK on the same path: the paper's fixed-joint method against the redundant default
     t0 = time.perf_counter()
