@@ -428,28 +428,153 @@ def local_plane(v: F64, weights: F64, taps: F64, lam: float) -> tuple[F64, F64, 
     return v0, gi, gj, w
 
 
+# the march's empty-space blocks: fine ones of 2 cells a side, their distance to an occupied one
+# counted up to 2 blocks, and coarse ones of 2^_COARSE_SHIFT fine ones, counted up to 15
+_COARSE_SHIFT = 2
+_FINE_REACH, _COARSE_REACH = 2, 15
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _spread(src: NDArray[np.uint8], dst: NDArray[np.uint8]) -> None:
+    """dst[i] = min over j of max(|i − j|, src[j]) along one line (the search stops at a
+    distance that cannot do better)."""
+    n = src.shape[0]
+    for i in range(n):
+        best = int(src[i])
+        d = 1
+        while d < best:
+            if i >= d:
+                best = min(best, max(int(src[i - d]), d))
+            if i + d < n:
+                best = min(best, max(int(src[i + d]), d))
+            d += 1
+        dst[i] = best
+
+
+@numba.njit(cache=True, nogil=True)
+def empty_blocks(occupied: NDArray[np.bool_], shift: int, cap: int) -> NDArray[np.uint8]:
+    """For every block of 2^``shift`` cells a side (the last ones may reach beyond the grid):
+    the chessboard distance in blocks to the nearest block holding an occupied cell (0: it holds
+    one; at most ``cap``: none nearer). A maximum of offsets is a separable minimum: along z,
+    then y, then x."""
+    nx, ny, nz = occupied.shape
+    size = 1 << shift
+    bx, by, bz = (nx + size - 1) >> shift, (ny + size - 1) >> shift, (nz + size - 1) >> shift
+    dist = np.full((bx, by, bz), cap, dtype=np.uint8)
+    for i in range(nx):
+        for j in range(ny):
+            row = occupied[i, j]
+            for h in range(nz):
+                if row[h]:
+                    dist[i >> shift, j >> shift, h >> shift] = 0
+    prev = dist.copy()
+    for i in range(bx):
+        for j in range(by):
+            _spread(prev[i, j], dist[i, j])
+    prev[:] = dist
+    for i in range(bx):
+        for h in range(bz):
+            _spread(prev[i, :, h], dist[i, :, h])
+    prev[:] = dist
+    for j in range(by):
+        for h in range(bz):
+            _spread(prev[:, j, h], dist[:, j, h])
+    return dist
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _to_face(p: float, d: float, length: float, low: float, high: float) -> float:
+    """Distance along a line (direction ``d`` / ``length``) from coordinate ``p`` to the face of
+    [low, high] it heads for, each face moved 1e-9 m inwards (inf along a line that keeps the
+    coordinate)."""
+    if d > 0.0:
+        return (high - 1e-9 - p) * length / d
+    if d < 0.0:
+        return (low + 1e-9 - p) * length / d
+    return np.inf
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _clear_ahead(p: F64, d: F64, length: float, origin: F64, side: float, block: I64, r: int) -> float:
+    """Distance along a line from ``p`` (direction ``d`` / ``length``) to the far face of the
+    cube of blocks of ``side`` within r − 1 of ``block``."""
+    ahead = np.inf
+    for a in range(3):
+        ahead = min(ahead, _to_face(p[a], d[a], length, origin[a] + (block[a] - r + 1) * side,
+                                    origin[a] + (block[a] + r) * side))
+    return ahead
+
+
 @numba.njit(cache=True, nogil=True)
 def seen_from(occupied: NDArray[np.bool_], origin: F64, cell: float, sensor: F64, targets: F64,
               short_m: float, step_m: float) -> NDArray[np.bool_]:
     """For each target point (K, 3): whether the straight line from ``sensor`` to ``short_m``
     before it passes no occupied cell of the grid ``occupied`` (cells of ``cell`` from
-    ``origin``; outside the grid is free), looked at every ``step_m`` along it."""
+    ``origin``; outside the grid is free), looked at every ``step_m`` along it.
+
+    The same points of the line are looked at as by marching all of it, less those that cannot
+    be in an occupied cell: before the line enters the grid's box and after it leaves it, and
+    in empty space: in a block r blocks from the nearest one that holds an occupied cell
+    (chessboard distance; coarse blocks of 8³ cells, then fine ones of 2³), the march jumps to
+    the far face of the cube of blocks within r − 1 round it. The faces are moved 1e-9 m
+    inwards, so rounding never skips a point the plain march looks at."""
     nx, ny, nz = occupied.shape
+    fine = empty_blocks(occupied, 1, _FINE_REACH)
+    coarse = empty_blocks(fine == 0, _COARSE_SHIFT, _COARSE_REACH)
+    sides = (2.0 * cell, (2 << _COARSE_SHIFT) * cell)
+    box_hi = (origin[0] + nx * cell, origin[1] + ny * cell, origin[2] + nz * cell)
     out = np.ones(targets.shape[0], dtype=np.bool_)
+    d = np.empty(3)
+    p = np.empty(3)
+    block = np.empty(3, dtype=np.int64)
     for k in range(targets.shape[0]):
-        dx = targets[k, 0] - sensor[0]
-        dy = targets[k, 1] - sensor[1]
-        dz = targets[k, 2] - sensor[2]
-        length = math.sqrt(dx * dx + dy * dy + dz * dz)
+        for a in range(3):
+            d[a] = targets[k, a] - sensor[a]
+        length = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
         steps = int((length - short_m) / step_m)
-        for m in range(steps + 1):
+        if steps < 0:
+            continue
+        # the stretch of the line inside the grid's box grown by 2e-9 m on every side
+        t0, t1 = 0.0, np.inf
+        for a in range(3):
+            lo, hi = origin[a] - 2e-9, box_hi[a] + 2e-9
+            if d[a] == 0.0:
+                if not lo <= sensor[a] <= hi:
+                    t0, t1 = 1.0, 0.0
+            else:
+                ta, tb = (lo - sensor[a]) * length / d[a], (hi - sensor[a]) * length / d[a]
+                t0, t1 = max(t0, min(ta, tb)), min(t1, max(ta, tb))
+        if t0 > t1:
+            continue
+        m = max(int(min(t0 / step_m, steps + 1)) - 1, 0)
+        last = min(steps, int(min(t1 / step_m, steps)) + 1)
+        while m <= last:
             f = m * step_m / max(length, 1e-12)
-            i = math.floor((sensor[0] + f * dx - origin[0]) / cell)
-            j = math.floor((sensor[1] + f * dy - origin[1]) / cell)
-            h = math.floor((sensor[2] + f * dz - origin[2]) / cell)
-            if 0 <= i < nx and 0 <= j < ny and 0 <= h < nz and occupied[i, j, h]:
-                out[k] = False
-                break
+            for a in range(3):
+                p[a] = sensor[a] + f * d[a]
+            i = math.floor((p[0] - origin[0]) / cell)
+            j = math.floor((p[1] - origin[1]) / cell)
+            h = math.floor((p[2] - origin[2]) / cell)
+            if not (0 <= i < nx and 0 <= j < ny and 0 <= h < nz):
+                m += 1
+                continue
+            # the coarse blocks first, then the fine ones: a jump to the far face of the cube of
+            # blocks within r − 1 of this one, which holds no occupied cell
+            block[0], block[1], block[2] = i >> (1 + _COARSE_SHIFT), j >> (1 + _COARSE_SHIFT), h >> (1 + _COARSE_SHIFT)
+            r = int(coarse[block[0], block[1], block[2]])
+            side = sides[1]
+            if r == 0:
+                block[0], block[1], block[2] = i >> 1, j >> 1, h >> 1
+                r = int(fine[block[0], block[1], block[2]])
+                side = sides[0]
+                if r == 0:
+                    if occupied[i, j, h]:
+                        out[k] = False
+                        break
+                    m += 1
+                    continue
+            ahead = _clear_ahead(p, d, length, origin, side, block, r)
+            m += 1 + (int(ahead / step_m) if ahead > 0.0 else 0)
     return out
 
 

@@ -376,3 +376,69 @@ def test_a_shadow_another_scan_saw_through_is_free(rock: TargetSurface) -> None:
                         obstacles=np.vstack([plate, lone]), sensors=sensors[:1])
     alone = one.clearance_cloud(shadow_m=0.5, shadow_step_m=0.1)[0][len(rock.points) + len(plate) + 1:]
     assert np.sum(np.linalg.norm(alone - lone[0], axis=1) < 0.6) == 5  # one sensor: all kept
+
+
+def plain_march(occupied: np.ndarray, origin: np.ndarray, cell: float, sensor: np.ndarray,
+                targets: np.ndarray, short_m: float, step_m: float) -> np.ndarray:
+    """seen_from's specification, every point of every line looked at (numpy, the same
+    arithmetic): the points sensor + f·(target − sensor), f = m·step / length, m = 0 … ⌊(length −
+    short) / step⌋, none in an occupied cell (outside the grid is free)."""
+    d = targets - sensor
+    length = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2])
+    steps = ((length - short_m) / step_m).astype(np.int64)
+    out = np.ones(len(targets), dtype=bool)
+    for k in range(len(targets)):
+        if steps[k] < 0:
+            continue
+        f = np.arange(steps[k] + 1) * step_m / max(length[k], 1e-12)
+        cells = np.floor((sensor + f[:, None] * d[k] - origin) / cell).astype(np.int64)
+        inside = np.all((cells >= 0) & (cells < occupied.shape), axis=1)
+        out[k] = not occupied[tuple(cells[inside].T)].any()
+    return out
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), fill=st.floats(0.0, 0.02), clumps=st.integers(0, 4),
+       short=st.sampled_from([0.0, 0.05, 0.3]), step=st.sampled_from([0.05, 0.1, 0.13]))
+def test_the_march_that_skips_empty_space_looks_where_the_plain_march_does(
+        seed: int, fill: float, clumps: int, short: float, step: float) -> None:
+    """Random occupancy (scattered cells and clumps, some empty grids), sensors and targets
+    inside and outside the grid (lines that cross it, miss it, start or end beyond it, run
+    along an axis or lie in a cell face): the compiled march answers what the plain march of
+    every point answers."""
+    rng = np.random.default_rng(seed)
+    cell = 0.1
+    shape = tuple(rng.integers(3, 40, 3))
+    occupied = rng.uniform(size=shape) < fill
+    for _ in range(clumps):
+        c = rng.integers(0, shape)
+        occupied[c[0]:c[0] + 3, c[1]:c[1] + 4, c[2]:c[2] + 2] = True
+    origin = rng.uniform(-1.0, 1.0, 3)
+    size = np.array(shape) * cell
+    lo, hi = origin - 0.5 * size, origin + 1.5 * size
+    targets = rng.uniform(lo, hi, (300, 3))
+    for sensor in (rng.uniform(origin, origin + size), rng.uniform(lo, hi), origin - 0.3):
+        axis = targets[:60].copy()
+        axis[:, 1:] = sensor[1:]  # lines along x
+        faces = targets[60:90].copy()
+        faces[:, 2] = origin[2] + cell * 3  # points on a face between cells
+        lines = np.vstack([targets, axis, faces, sensor[None]])
+        got = kernels().seen_from(occupied, origin, cell, sensor, lines, short, step)
+        np.testing.assert_array_equal(got, plain_march(occupied, origin, cell, sensor, lines, short, step))
+
+
+@pytest.mark.parametrize("shift", [0, 1, 2])
+def test_the_empty_blocks_distance_is_scipys_chessboard_distance(shift: int) -> None:
+    """Blocks of 2^shift cells: their chessboard distance (in blocks, capped) to the nearest block
+    holding an occupied cell is scipy's chamfer distance transform of the block occupancy."""
+    from scipy.ndimage import distance_transform_cdt
+
+    rng = np.random.default_rng(shift)
+    occupied = rng.uniform(size=(41, 30, 19)) < 0.002
+    got = kernels().empty_blocks(occupied, shift, 6)
+    size = 1 << shift
+    grid = np.zeros(tuple(np.array(got.shape) * size), dtype=bool)
+    grid[:41, :30, :19] = occupied
+    blocks = grid.reshape(got.shape[0], size, got.shape[1], size, got.shape[2], size).any(axis=(1, 3, 5))
+    assert 0 < blocks.sum() < blocks.size // 4
+    np.testing.assert_array_equal(got, np.minimum(distance_transform_cdt(~blocks, metric="chessboard"), 6))
