@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from functools import cached_property
+from types import ModuleType
 from typing import Any
 
 import numpy as np
@@ -56,11 +57,12 @@ def _search() -> Callable[..., None]:
 _pool = lazy_pool(1, "rock")
 
 
-def _dilate() -> Callable[..., NDArray[np.bool_]]:
-    """The compiled ball dilation (clearance_jit.py), imported on first use."""
-    from daemon.kinematics.clearance_jit import dilate_ball
+def _built() -> ModuleType:
+    """The compiled kernels that build a cloud (clearance_jit.py: thinning, search cells,
+    occupancy grid and its dilation), imported on first use."""
+    from daemon.kinematics import clearance_jit
 
-    return dilate_ball
+    return clearance_jit
 
 
 def _ball(bound: float) -> tuple[NDArray[np.int64], int]:
@@ -74,10 +76,10 @@ def _ball(bound: float) -> tuple[NDArray[np.int64], int]:
 
 
 def warm_kernels(chain: Chain) -> None:
-    """Load the compiled screen, search and link samples now (see IKSolver.warm)."""
+    """Load the compiled screen, search, cloud building (a one-point cloud's) and link samples
+    now (see IKSolver.warm)."""
     _screen()(np.zeros((1, 3)), np.zeros(3), 1.0, np.zeros(3, dtype=np.int64),
               np.zeros(3, dtype=np.int64), np.zeros(1, dtype=bool))
-    _dilate()(np.full((1, 3), 2, dtype=np.int64), np.full(3, 5, dtype=np.int64), *_ball(_CELL_M))
     one = np.zeros((1, 3))
     rock = RockCloud(one, np.array([[0.0, 0.0, 1.0]]), 0.1, 0.5)
     rock.nearest(one)
@@ -120,17 +122,13 @@ class RockCloud:
         if pts.ndim != 2 or pts.shape[1:] != (3,) or nrm.shape != pts.shape or len(pts) == 0:
             raise ValueError("the rock needs points and normals of the same shape (M, 3), "
                              f"got {pts.shape} and {nrm.shape}")
-        if not (np.isfinite(pts).all() and np.isfinite(nrm).all()):
+        jit = _built()
+        status, self.points, self.normals = jit.thin_cloud(np.ascontiguousarray(pts),
+                                                           np.ascontiguousarray(nrm), float(voxel_m))
+        if status == 1:
             raise ValueError("the rock's points and normals must be finite")
-        if (np.linalg.norm(nrm, axis=1) < 1e-12).any():
+        if status == 2:
             raise ValueError("a rock normal is the zero vector")
-        cell = np.floor(pts / voxel_m).astype(np.int64)
-        cell -= cell.min(axis=0)
-        span = cell.max(axis=0) + 1
-        # one point per voxel, by a linear cell key (np.unique on rows sorts lexicographically, ~8× slower)
-        _, first = np.unique((cell[:, 0] * span[1] + cell[:, 1]) * span[2] + cell[:, 2], return_index=True)
-        self.points = pts[first]
-        self.normals = nrm[first] / np.linalg.norm(nrm[first], axis=1, keepdims=True)
         self.bound = float(bound_m)
         if not (np.isfinite(self.bound) and 0.0 < self.bound <= _MAX_BOUND_M):
             raise ValueError(f"the rock's search bound must be positive and at most {_MAX_BOUND_M} m, "
@@ -143,15 +141,12 @@ class RockCloud:
             # the grid is clipped into it, which only brings it nearer every rock point, so the
             # screen stays exact for any bound
             pad = max(int(np.ceil(_GRID_PAD_M / _CELL_M)), len(ball[0])) + 1
-            origin = self.points.min(axis=0) - pad * _CELL_M
-            cells = np.floor((self.points - origin) / _CELL_M).astype(np.int64)
-            shape = cells.max(axis=0) + pad + 1
-            _, first = np.unique((cells[:, 0] * shape[1] + cells[:, 1]) * shape[2] + cells[:, 2],
-                                 return_index=True)
-            grid = origin, shape, cells[first], pad
+            origin = jit.box(self.points)[0] - pad * _CELL_M
+            cells, shape = jit.occupied_cells(self.points, origin, _CELL_M, pad)
+            grid = origin, shape, cells, pad
         self.grid = grid
         self.origin = np.ascontiguousarray(grid[0], dtype=float)
-        self.near = _dilate()(grid[2], grid[1], *ball) if near is None else near
+        self.near = jit.dilate_ball(grid[2], grid[1], *ball) if near is None else near
         self._near_flat = self.near.ravel()
         self._strides = np.array([self.near.shape[1] * self.near.shape[2], self.near.shape[2], 1],
                                  dtype=np.int64)
@@ -162,16 +157,12 @@ class RockCloud:
         them): the points sorted by cell, x major and z minor, the first point of each cell, and
         the columns of cells (dx, dy) within the bound of a query's cell, nearest first by a lower
         bound on the squared distance to them."""
-        base = self.points.min(axis=0)
-        span = self.points.max(axis=0) - base
+        base, top = _built().box(self.points)
+        span = top - base
         while np.prod(np.floor(span / h) + 1) > _MAX_CELLS:
             h *= 1.25
         dims = np.floor(span / h).astype(np.int64) + 1
-        cells = np.minimum(np.floor((self.points - base) / h).astype(np.int64), dims - 1)
-        flat = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
-        order = np.argsort(flat, kind="stable")
-        start = np.zeros(int(np.prod(dims)) + 1, dtype=np.int64)
-        np.cumsum(np.bincount(flat, minlength=len(start) - 1), out=start[1:])
+        order, start, ordered = _built().sort_into_cells(self.points, base, h, dims)
         r = int(np.floor(self.bound / h)) + 1
         off = np.stack(np.meshgrid(np.arange(-r, r + 1), np.arange(-r, r + 1), indexing="ij"), -1).reshape(-1, 2)
         # a cell |d| cells away along an axis is at least |d| − 1 cells away from anywhere in the
@@ -179,8 +170,7 @@ class RockCloud:
         key = np.sum(np.maximum(np.abs(off) - 1, 0) ** 2, axis=1) * h * h * (1.0 - 1e-9)
         keep = np.flatnonzero(key < self.bound ** 2)
         keep = keep[np.argsort(key[keep], kind="stable")]
-        self._search_args = (base, h, dims, start,
-                             np.ascontiguousarray(self.points[order]), order.astype(np.int64),
+        self._search_args = (base, h, dims, start, ordered, order,
                              np.ascontiguousarray(off[keep]), key[keep], self.bound ** 2)
 
     @cached_property

@@ -6,8 +6,12 @@ A whole pass's link samples are a few hundred thousand points, of which a few pe
 the rock. In numpy the screen (cell index, clip, flat index, look-up) is five passes over the
 points with their temporaries, ~0.2 µs a point, several times the cost of the search it leaves;
 compiled, it is one pass. The search answers what a k-d tree's bounded query does, in about half
-its time on a plan's link samples. Importing this module imports numba, so clearance.py imports
-it on first use."""
+its time on a plan's link samples. Building the cloud (one point per voxel, the search's cells,
+the occupancy grid and its dilation) is compiled too: numpy's reductions along the short axis of
+(M, 3) and its sorts by cell made it the planner's critical path on scans; a radix sort of the
+cells' keys and a counting sort into the search's cells do in one or two passes what the sorts
+did, with the same order. Importing this module imports numba, so clearance.py imports it on
+first use."""
 
 from __future__ import annotations
 
@@ -40,6 +44,152 @@ def near_points(x: F64, origin: F64, inv_cell: float, last: NDArray[np.int64],
     return out[:m]
 
 
+_DIGIT = 16  # bits of the radix sort's digit (65 536 counts: within the caches)
+
+
+@numba.njit(cache=True, nogil=True)
+def box(points: F64) -> tuple[F64, F64]:
+    """The least and the greatest coordinate of points (M, 3) along each axis."""
+    lo = points[0].copy()
+    hi = points[0].copy()
+    for i in range(1, points.shape[0]):
+        for a in range(3):
+            v = points[i, a]
+            if v < lo[a]:
+                lo[a] = v
+            elif v > hi[a]:
+                hi[a] = v
+    return lo, hi
+
+
+@numba.njit(cache=True, nogil=True)
+def first_of_each(key: NDArray[np.int64], top: int) -> NDArray[np.int64]:
+    """The index of the first occurrence of each distinct key (all in [0, ``top``)), in order
+    of the keys: np.unique(key, return_index=True)[1], by a stable radix sort."""
+    n = key.shape[0]
+    order = np.arange(n)
+    keys = key.copy()
+    other = np.empty(n, dtype=np.int64)
+    other_keys = np.empty(n, dtype=np.int64)
+    mask = (1 << _DIGIT) - 1
+    shift = 0
+    while shift < 63 and (top - 1) >> shift > 0:
+        count = np.zeros(mask + 2, dtype=np.int64)
+        for i in range(n):
+            count[((keys[i] >> shift) & mask) + 1] += 1
+        for d in range(mask + 1):
+            count[d + 1] += count[d]
+        for i in range(n):
+            d = (keys[i] >> shift) & mask
+            other[count[d]] = order[i]
+            other_keys[count[d]] = keys[i]
+            count[d] += 1
+        order, other = other, order
+        keys, other_keys = other_keys, keys
+        shift += _DIGIT
+    first = np.empty(n, dtype=np.int64)
+    m = 0
+    for i in range(n):
+        if i == 0 or keys[i] != keys[i - 1]:
+            first[m] = order[i]
+            m += 1
+    return first[:m]
+
+
+@numba.njit(cache=True, nogil=True)
+def thin_cloud(pts: F64, nrm: F64, voxel: float) -> tuple[int, F64, F64]:
+    """Points (M, 3) with normals thinned to the first point of each voxel of ``voxel``, the
+    voxels in order of their linear key (x major), the normals scaled to unit length; or a
+    status: 1 a coordinate is not finite, 2 a normal is (nearly) the zero vector (0: neither)."""
+    n = pts.shape[0]
+    for i in range(n):
+        for a in range(3):
+            if not (math.isfinite(pts[i, a]) and math.isfinite(nrm[i, a])):
+                return 1, pts[:0], nrm[:0]
+    cell = np.empty((n, 3), dtype=np.int64)
+    for i in range(n):
+        if math.sqrt(nrm[i, 0] * nrm[i, 0] + nrm[i, 1] * nrm[i, 1] + nrm[i, 2] * nrm[i, 2]) < 1e-12:
+            return 2, pts[:0], nrm[:0]
+        for a in range(3):
+            cell[i, a] = math.floor(pts[i, a] / voxel)
+    lo = cell[0].copy()
+    hi = cell[0].copy()
+    for i in range(n):
+        for a in range(3):
+            lo[a] = min(lo[a], cell[i, a])
+            hi[a] = max(hi[a], cell[i, a])
+    span = hi - lo + 1
+    key = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        key[i] = ((cell[i, 0] - lo[0]) * span[1] + cell[i, 1] - lo[1]) * span[2] + cell[i, 2] - lo[2]
+    first = first_of_each(key, span[0] * span[1] * span[2])
+    out_p = np.empty((first.shape[0], 3))
+    out_n = np.empty((first.shape[0], 3))
+    for k in range(first.shape[0]):
+        i = first[k]
+        # the norm as numpy's (x² + y²) + z², so the unit normals are the same to the bit
+        length = math.sqrt(nrm[i, 0] * nrm[i, 0] + nrm[i, 1] * nrm[i, 1] + nrm[i, 2] * nrm[i, 2])
+        for a in range(3):
+            out_p[k, a] = pts[i, a]
+            out_n[k, a] = nrm[i, a] / length
+    return 0, out_p, out_n
+
+
+@numba.njit(cache=True, nogil=True)
+def sort_into_cells(points: F64, base: F64, h: float, dims: NDArray[np.int64]
+                    ) -> tuple[NDArray[np.int64], NDArray[np.int64], F64]:
+    """The points' order by their cell of ``h`` from ``base`` (clipped into ``dims``; x major,
+    ties in the points' order: a stable argsort of the cells' keys), the first point of each
+    cell (and the count last), and the points in that order (a counting sort)."""
+    n = points.shape[0]
+    flat = np.empty(n, dtype=np.int64)
+    start = np.zeros(dims[0] * dims[1] * dims[2] + 1, dtype=np.int64)
+    for i in range(n):
+        f = 0
+        for a in range(3):
+            f = f * dims[a] + min(math.floor((points[i, a] - base[a]) / h), dims[a] - 1)
+        flat[i] = f
+        start[f + 1] += 1
+    for c in range(start.shape[0] - 1):
+        start[c + 1] += start[c]
+    at = start[:-1].copy()
+    order = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        order[at[flat[i]]] = i
+        at[flat[i]] += 1
+    ordered = np.empty((n, 3))
+    for k in range(n):
+        for a in range(3):
+            ordered[k, a] = points[order[k], a]
+    return order, start, ordered
+
+
+@numba.njit(cache=True, nogil=True)
+def occupied_cells(points: F64, origin: F64, cell: float, pad: int
+                   ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """The cells of ``cell`` from ``origin`` that hold a point (K, 3), in order of their linear
+    key (x major), and the grid's shape: ``pad`` cells beyond the last."""
+    n = points.shape[0]
+    cells = np.empty((n, 3), dtype=np.int64)
+    for i in range(n):
+        for a in range(3):
+            cells[i, a] = math.floor((points[i, a] - origin[a]) / cell)
+    shape = cells[0].copy()
+    for i in range(n):
+        for a in range(3):
+            shape[a] = max(shape[a], cells[i, a])
+    shape += pad + 1
+    key = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        key[i] = (cells[i, 0] * shape[1] + cells[i, 1]) * shape[2] + cells[i, 2]
+    first = first_of_each(key, shape[0] * shape[1] * shape[2])
+    out = np.empty((first.shape[0], 3), dtype=np.int64)
+    for k in range(first.shape[0]):
+        for a in range(3):
+            out[k, a] = cells[first[k], a]
+    return out, shape
+
+
 @numba.njit(cache=True, nogil=True)
 def dilate_ball(cells: NDArray[np.int64], shape: NDArray[np.int64], cost: NDArray[np.int64],
                 limit: int) -> NDArray[np.bool_]:
@@ -48,45 +198,68 @@ def dilate_ball(cells: NDArray[np.int64], shape: NDArray[np.int64], cost: NDArra
     (|d| < len(cost)), within the grid.
 
     A sum of costs per axis is a separable minimum: the least cost along z from the occupied
-    cells, then along y, then along x, each a pass over the grid's rows along z (contiguous, in
-    16-bit lanes) instead of writing every occupied cell's ~1 000-cell ball (most cells of a
-    shell's dilation are written by dozens of its cells)."""
+    cells, then along y, then along x, each a pass over planes of x (in 16-bit lanes) instead of
+    writing every occupied cell's ~1 000-cell ball (most cells of a shell's dilation are written
+    by dozens of its cells). The planes go through a ring of the 2·r + 1 the pass along x needs:
+    the memory beyond the result is that ring's, not the grid's twice over."""
     nx, ny, nz = shape[0], shape[1], shape[2]
     r = cost.shape[0] - 1
+    ring = 2 * r + 1
     cap = np.uint16(limit + 1)  # any cost above the limit is as good as this (sums stay in 16 bits)
     c16 = np.empty(r + 1, dtype=np.uint16)
     for d in range(r + 1):
         c16[d] = min(cost[d], limit + 1)
-    along_z = np.full((nx, ny, nz), cap, dtype=np.uint16)
+    # the cells by plane of x (a counting sort)
+    first = np.zeros(nx + 1, dtype=np.int64)
     for k in range(cells.shape[0]):
-        x, y, z = cells[k, 0], cells[k, 1], cells[k, 2]
-        for dz in range(max(-r, -z), min(r, nz - 1 - z) + 1):
-            c = c16[abs(dz)]
-            if c < along_z[x, y, z + dz]:
-                along_z[x, y, z + dz] = c
-    # a plane of x at a time, as one loop of ny·nz (the sums kept in 16 bits, numba would widen
-    # them to 64; the indices non-negative, no wrap-around check): the loops vectorise
-    plane = ny * nz
-    src = along_z.reshape(nx, plane)
-    along_y = np.full((nx, plane), cap, dtype=np.uint16)
+        first[cells[k, 0] + 1] += 1
     for x in range(nx):
-        for dy in range(max(-r, 1 - ny), min(r, ny - 1) + 1):
-            # rows y and y + dy, both inside the grid
-            n, c = (ny - abs(dy)) * nz, c16[abs(dy)]
-            out = along_y[x, max(0, -dy) * nz:max(0, -dy) * nz + n]
-            row = src[x, max(0, dy) * nz:max(0, dy) * nz + n]
-            for i in range(n):
-                out[i] = min(out[i], np.uint16(row[i] + c))
+        first[x + 1] += first[x]
+    at = first[:-1].copy()
+    by_x = np.empty(cells.shape[0], dtype=np.int64)
+    for k in range(cells.shape[0]):
+        by_x[at[cells[k, 0]]] = k
+        at[cells[k, 0]] += 1
+    plane = ny * nz
+    along_z = np.empty(plane, dtype=np.uint16)
+    along_y = np.empty((ring, plane), dtype=np.uint16)
+    filled = np.zeros(ring, dtype=np.bool_)  # whether a ring plane has any cost below the cap
     near = np.zeros((nx, plane), dtype=np.bool_)
     least = np.empty(plane, dtype=np.uint16)
     top = np.uint16(limit)
-    for x in range(nx):
+    for x in range(nx + r):
+        if x < nx:
+            slot = x % ring
+            filled[slot] = first[x + 1] > first[x]
+            if filled[slot]:
+                along_z[:] = cap
+                for n in range(first[x], first[x + 1]):
+                    k = by_x[n]
+                    y, z = cells[k, 1], cells[k, 2]
+                    for dz in range(max(-r, -z), min(r, nz - 1 - z) + 1):
+                        c = c16[abs(dz)]
+                        if c < along_z[y * nz + z + dz]:
+                            along_z[y * nz + z + dz] = c
+                # whole planes as one loop of ny·nz, the sums kept in 16 bits (numba would widen
+                # them to 64) and the indices non-negative (no wrap-around check): vectorised
+                out = along_y[slot]
+                out[:] = cap
+                for dy in range(max(-r, 1 - ny), min(r, ny - 1) + 1):
+                    n, c = (ny - abs(dy)) * nz, c16[abs(dy)]
+                    dst = out[max(0, -dy) * nz:max(0, -dy) * nz + n]
+                    src = along_z[max(0, dy) * nz:max(0, dy) * nz + n]
+                    for i in range(n):
+                        dst[i] = min(dst[i], np.uint16(src[i] + c))
+        xo = x - r  # the plane whose window of planes xo − r … xo + r is in the ring now
+        if xo < 0:
+            continue
         least[:] = cap
-        for dx in range(max(-r, -x), min(r, nx - 1 - x) + 1):
-            row, c = along_y[x + dx], c16[abs(dx)]
-            for i in range(plane):
-                least[i] = min(least[i], np.uint16(row[i] + c))
-        hit = near[x]
+        for dx in range(max(-r, -xo), min(r, nx - 1 - xo) + 1):
+            if filled[(xo + dx) % ring]:
+                row, c = along_y[(xo + dx) % ring], c16[abs(dx)]
+                for i in range(plane):
+                    least[i] = min(least[i], np.uint16(row[i] + c))
+        hit = near[xo]
         for i in range(plane):
             hit[i] = least[i] <= top
     return near.reshape(nx, ny, nz)

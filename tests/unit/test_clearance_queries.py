@@ -149,3 +149,59 @@ def test_a_bound_that_is_not_positive_or_too_large_is_an_error() -> None:
     for bad in (0.0, -0.5, float("nan"), float("inf"), clearance._MAX_BOUND_M * 1.01):
         with pytest.raises(ValueError, match="search bound"):
             cloud(np.zeros((1, 3)), 0.05, bad)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(1, 3000), voxel=st.sampled_from([0.01, 0.05, 0.1, 0.3]),
+       scale=st.sampled_from([0.2, 2.0, 6.0]), lattice=st.booleans())
+def test_the_compiled_build_is_the_numpy_formulation(seed: int, n: int, voxel: float, scale: float,
+                                                      lattice: bool) -> None:
+    """Thinning, search cells and occupancy grid as numpy's sorts define them, on clouds with
+    many points per voxel (and points on voxel faces): the first point of each voxel in order of
+    the voxels' linear key (np.unique's first index), unit normals as np.linalg.norm scales
+    them, the points in a stable argsort of their search cells with each cell's start, and the
+    occupied grid cells as np.unique's rows."""
+    rng = np.random.default_rng(seed)
+    pts = rng.uniform(-scale, scale, (n, 3))
+    if lattice:
+        pts = np.round(pts / voxel) * voxel
+    nrm = rng.normal(size=(n, 3)) * rng.uniform(0.01, 100.0, (n, 1))
+    rock = RockCloud(pts, nrm, voxel, 0.5)
+    cell = np.floor(pts / voxel).astype(np.int64)
+    cell -= cell.min(axis=0)
+    span = cell.max(axis=0) + 1
+    _, first = np.unique((cell[:, 0] * span[1] + cell[:, 1]) * span[2] + cell[:, 2], return_index=True)
+    np.testing.assert_array_equal(rock.points, pts[first])
+    np.testing.assert_array_equal(rock.normals, nrm[first] / np.linalg.norm(nrm[first], axis=1, keepdims=True))
+    base, h, dims, start, ordered, order = rock._search_args[:6]
+    np.testing.assert_array_equal(base, rock.points.min(axis=0))
+    cells = np.minimum(np.floor((rock.points - base) / h).astype(np.int64), dims - 1)
+    flat = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
+    np.testing.assert_array_equal(order, np.argsort(flat, kind="stable"))
+    np.testing.assert_array_equal(ordered, rock.points[order])
+    counts = np.bincount(flat, minlength=int(np.prod(dims)))
+    np.testing.assert_array_equal(start, np.concatenate([[0], np.cumsum(counts)]))
+    origin, shape, occupied, pad = rock.grid
+    grid_cells = np.floor((rock.points - origin) / clearance._CELL_M).astype(np.int64)
+    np.testing.assert_array_equal(shape, grid_cells.max(axis=0) + pad + 1)
+    np.testing.assert_array_equal(occupied, np.unique(grid_cells, axis=0))
+
+
+def test_a_cloud_that_is_not_finite_or_has_a_zero_normal_is_an_error() -> None:
+    """A NaN or infinite coordinate of a point or a normal, or a zero normal, is refused with a
+    message naming it (a non-finite value first, wherever the zero normal is)."""
+    pts, nrm = np.zeros((4, 3)), np.tile([0.0, 0.0, 1.0], (4, 1))
+    for arr, value in ((pts, np.nan), (nrm, np.inf)):
+        bad = arr.copy()
+        bad[3, 1] = value
+        args = (bad, nrm) if arr is pts else (pts, bad)
+        with pytest.raises(ValueError, match="finite"):
+            RockCloud(*args, 0.05, 0.5)
+    zero = nrm.copy()
+    zero[0] = 0.0
+    with pytest.raises(ValueError, match="zero vector"):
+        RockCloud(pts, zero, 0.05, 0.5)
+    worse = pts.copy()
+    worse[3, 0] = np.nan
+    with pytest.raises(ValueError, match="finite"):
+        RockCloud(worse, zero, 0.05, 0.5)
