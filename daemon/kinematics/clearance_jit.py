@@ -10,8 +10,10 @@ its time on a plan's link samples. Building the cloud (one point per voxel, the 
 the occupancy grid and its dilation) is compiled too: numpy's reductions along the short axis of
 (M, 3) and its sorts by cell made it the planner's critical path on scans; a radix sort of the
 cells' keys and a counting sort into the search's cells do in one or two passes what the sorts
-did, with the same order. Importing this module imports numba, so clearance.py imports it on
-first use."""
+did, with the same order. So are the clearance cloud's screens of floating returns
+(daemon/planning/surface.py: the median rule of a cell's rock and the isolation of a return in
+its voxels), sorts and look-ups of a few hundred thousand keys each. Importing this module
+imports numba, so clearance.py and surface.py import it on first use."""
 
 from __future__ import annotations
 
@@ -63,9 +65,9 @@ def box(points: F64) -> tuple[F64, F64]:
 
 
 @numba.njit(cache=True, nogil=True)
-def first_of_each(key: NDArray[np.int64], top: int) -> NDArray[np.int64]:
-    """The index of the first occurrence of each distinct key (all in [0, ``top``)), in order
-    of the keys: np.unique(key, return_index=True)[1], by a stable radix sort."""
+def radix_order(key: NDArray[np.int64], top: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """A stable argsort of keys all in [0, ``top``) (np.argsort(key, kind="stable")), by a
+    least-significant-digit radix sort, and the keys in that order."""
     n = key.shape[0]
     order = np.arange(n)
     keys = key.copy()
@@ -87,9 +89,17 @@ def first_of_each(key: NDArray[np.int64], top: int) -> NDArray[np.int64]:
         order, other = other, order
         keys, other_keys = other_keys, keys
         shift += _DIGIT
-    first = np.empty(n, dtype=np.int64)
+    return order, keys
+
+
+@numba.njit(cache=True, nogil=True)
+def first_of_each(key: NDArray[np.int64], top: int) -> NDArray[np.int64]:
+    """The index of the first occurrence of each distinct key (all in [0, ``top``)), in order
+    of the keys: np.unique(key, return_index=True)[1]."""
+    order, keys = radix_order(key, top)
+    first = np.empty(key.shape[0], dtype=np.int64)
     m = 0
-    for i in range(n):
+    for i in range(key.shape[0]):
         if i == 0 or keys[i] != keys[i - 1]:
             first[m] = order[i]
             m += 1
@@ -188,6 +198,77 @@ def occupied_cells(points: F64, origin: F64, cell: float, pad: int
         for a in range(3):
             out[k, a] = cells[first[k], a]
     return out, shape
+
+
+@numba.njit(cache=True, nogil=True)
+def in_front_of_median(station: F64, arc: F64, r: F64, cell: float, offset: float,
+                       min_points: int) -> NDArray[np.bool_]:
+    """For points at ``station`` and ``arc`` (m along the lining) with radius ``r``: whether
+    their cell of ``cell`` × ``cell`` holds at least ``min_points`` points and their radius is
+    more than ``offset`` below the median of the cell's (the lower median of an even count)."""
+    n = r.shape[0]
+    si = np.empty(n, dtype=np.int64)
+    ai = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        si[i] = math.floor(station[i] / cell)
+        ai[i] = math.floor(arc[i] / cell)
+    s0, a0 = si.min(), ai.min()
+    a_span = ai.max() - a0 + 1
+    key = (si - s0) * a_span + (ai - a0)
+    order, keys = radix_order(key, (si.max() - s0 + 1) * a_span)
+    out = np.zeros(n, dtype=np.bool_)
+    values = np.empty(n)
+    start = 0
+    for i in range(1, n + 1):
+        if i < n and keys[i] == keys[start]:
+            continue
+        count = i - start
+        if count >= min_points:
+            for j in range(count):
+                values[j] = r[order[start + j]]
+            cell_r = values[:count]
+            cell_r.sort()
+            median = cell_r[(count - 1) // 2]
+            for j in range(start, i):
+                out[order[j]] = median - r[order[j]] > offset
+        start = i
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def alone_in_voxels(points: F64, cand: NDArray[np.int64], cell: float) -> NDArray[np.bool_]:
+    """Of the points ``cand`` of ``points`` (M, 3), which have no other point in their voxel of
+    ``cell`` nor in the 26 round it: the voxels' keys sorted once (a radix sort), each
+    candidate's nine columns of three voxels looked up by bisection."""
+    n = points.shape[0]
+    vox = np.empty((n, 3), dtype=np.int64)
+    for i in range(n):
+        for a in range(3):
+            vox[i, a] = math.floor(points[i, a] / cell)
+    lo = vox[0].copy()
+    hi = vox[0].copy()
+    for i in range(n):
+        for a in range(3):
+            lo[a] = min(lo[a], vox[i, a])
+            hi[a] = max(hi[a], vox[i, a])
+    # a voxel of margin on every side: a neighbour's key never wraps into another column
+    span = hi - lo + 3
+    key = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        key[i] = ((vox[i, 0] - lo[0] + 1) * span[1] + vox[i, 1] - lo[1] + 1) * span[2] + vox[i, 2] - lo[2] + 1
+    _, keys = radix_order(key, span[0] * span[1] * span[2])
+    out = np.empty(cand.shape[0], dtype=np.bool_)
+    for c in range(cand.shape[0]):
+        total = 0
+        for a in range(-1, 2):
+            for b in range(-1, 2):
+                first = key[cand[c]] + (a * span[1] + b) * span[2] - 1
+                j = np.searchsorted(keys, first)
+                while j < n and keys[j] <= first + 2 and total < 2:
+                    total += 1
+                    j += 1
+        out[c] = total == 1
+    return out
 
 
 @numba.njit(cache=True, nogil=True)

@@ -46,6 +46,14 @@ def kernels() -> ModuleType:
     return geometry_jit
 
 
+def cloud_kernels() -> ModuleType:
+    """The compiled screens of the clearance cloud's floating returns (they share the rock
+    cloud's radix sort, daemon/kinematics/clearance_jit.py), imported on first use."""
+    from daemon.kinematics import clearance_jit
+
+    return clearance_jit
+
+
 # LocalSurface's cells: on the planner's clouds (sampled every 3 cm) a line's 24 nearest points lie
 # within its own cell and the ring around it, of about 24 points each (measured on the true rock:
 # 0.1 m cells 47 ms for 3 800 lines, 0.14–0.3 m 31–37 ms)
@@ -205,16 +213,9 @@ class TargetSurface:
             return np.zeros(n, dtype=bool)
         r = self.radius[idx]
         arc = self.angle[idx] * float(np.median(r))
-        key = (np.floor(self.station[idx] / cell_m).astype(np.int64) * (1 << 32)
-               + np.floor(arc / cell_m).astype(np.int64))
-        order = np.lexsort((r, key))
-        k = key[order]
-        start = np.flatnonzero(np.concatenate([[True], k[1:] != k[:-1]]))
-        count = np.diff(np.append(start, len(k)))
-        median = r[order][start + (count - 1) // 2]
-        group = np.repeat(np.arange(len(start)), count)
         out = np.zeros(n, dtype=bool)
-        out[idx[order]] = (count[group] >= min_points) & (median[group] - r[order] > offset_m)
+        out[idx] = cloud_kernels().in_front_of_median(np.ascontiguousarray(self.station[idx]), arc, r,
+                                                      float(cell_m), float(offset_m), int(min_points))
         return out
 
     def _every(self) -> F64:
@@ -281,7 +282,12 @@ def _shadows(points: F64, sensors: F64, depth_m: float, step_m: float) -> F64:
     also hides it from the other sensor where that one's line passes it): space one scan's rays
     crossed is free."""
     cell = np.floor(points / step_m).astype(np.int64)
-    _, first = np.unique(cell, axis=0, return_index=True)
+    cell -= cell.min(axis=0)
+    span = cell.max(axis=0) + 1
+    # the first point of each voxel in the voxels' row order, by their linear keys (np.unique on
+    # rows sorts lexicographically, ~8× slower)
+    first = cloud_kernels().first_of_each((cell[:, 0] * span[1] + cell[:, 1]) * span[2] + cell[:, 2],
+                                          int(np.prod(span)))
     p = points[first]
     sensors = np.asarray(sensors, dtype=float).reshape(-1, 3)
     steps = step_m * np.arange(1, int(np.ceil(depth_m / step_m)) + 1)
@@ -304,20 +310,12 @@ def _shadows(points: F64, sensors: F64, depth_m: float, step_m: float) -> F64:
 
 def _alone(points: F64, cand: NDArray[np.int64], cell_m: float) -> NDArray[np.bool_]:
     """Of the points ``cand`` of ``points``, which have no other point in their voxel of
-    ``cell_m`` nor in the 26 round it (vectorised: the voxels' keys sorted once)."""
+    ``cell_m`` nor in the 26 round it (compiled: the voxels' keys sorted once)."""
     cand = cand.astype(np.int64)
     if cand.size == 0:
         return np.zeros(0, dtype=bool)
-    vox = np.floor(points / cell_m).astype(np.int64)
-    vox -= vox.min(axis=0) - 1
-    span = vox.max(axis=0) + 2
-    keys = (vox[:, 0] * span[1] + vox[:, 1]) * span[2] + vox[:, 2]
-    uniq, counts = np.unique(keys, return_counts=True)  # the candidates' voxels are among them
-    step = np.array([(a * span[1] + b) * span[2] + c
-                     for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)])
-    around = keys[cand][:, None] + step[None, :]
-    at = np.clip(np.searchsorted(uniq, around), 0, len(uniq) - 1)
-    return np.where(uniq[at] == around, counts[at], 0).sum(axis=1) == 1
+    return cloud_kernels().alone_in_voxels(np.ascontiguousarray(points, dtype=np.float64), cand,
+                                           float(cell_m))
 
 
 def target_region(surface: TargetSurface, start_ahead_m: float, length_m: float,

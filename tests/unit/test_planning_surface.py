@@ -18,6 +18,7 @@ from daemon.planning.surface import (
     LocalSurface,
     SurfaceGrid,
     TargetSurface,
+    _alone,
     build_grid,
     kernels,
 )
@@ -442,3 +443,59 @@ def test_the_empty_blocks_distance_is_scipys_chessboard_distance(shift: int) -> 
     blocks = grid.reshape(got.shape[0], size, got.shape[1], size, got.shape[2], size).any(axis=(1, 3, 5))
     assert 0 < blocks.sum() < blocks.size // 4
     np.testing.assert_array_equal(got, np.minimum(distance_transform_cdt(~blocks, metric="chessboard"), 6))
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), cell=st.sampled_from([0.05, 0.2, 0.5]), offset=st.floats(0.001, 0.3),
+       min_points=st.integers(1, 8), steel=st.floats(0.0, 0.5))
+def test_the_compiled_median_rule_is_the_sorted_cells_median(rock: TargetSurface, seed: int, cell: float,
+                                                             offset: float, min_points: int, steel: float) -> None:
+    """The median rule of floating returns on the rough rock with returns strewn in front of it
+    and some points steel (left out of the medians): the points numpy flags by sorting the rock
+    by (cell, radius) and reading each cell's lower median, no other."""
+    rng = np.random.default_rng(seed)
+    inward = rock.inward_normals()
+    pick = rng.choice(len(rock.points), 400, replace=False)
+    front = rock.points[pick] + rng.uniform(0.0, 0.4, (400, 1)) * inward[pick]
+    pts = np.vstack([rock.points, front])
+    s = TargetSurface(pts, rock.frame, rock.floor_depth, rock.boom_station, rock.face_station,
+                      steel=rng.uniform(size=len(pts)) < steel)
+    assert s.steel is not None
+    idx = np.flatnonzero(~s.steel)
+    r = s.radius[idx]
+    arc = s.angle[idx] * float(np.median(r))
+    key = np.floor(s.station[idx] / cell).astype(np.int64) * (1 << 32) + np.floor(arc / cell).astype(np.int64)
+    order = np.lexsort((r, key))
+    k = key[order]
+    start = np.flatnonzero(np.concatenate([[True], k[1:] != k[:-1]]))
+    count = np.diff(np.append(start, len(k)))
+    group = np.repeat(np.arange(len(start)), count)
+    want = np.zeros(len(pts), dtype=bool)
+    want[idx[order]] = (count[group] >= min_points) & (r[order][start + (count - 1) // 2][group] - r[order] > offset)
+    got = s._in_front(offset, cell, min_points)
+    np.testing.assert_array_equal(got, want)
+    assert offset > 0.1 or min_points > 4 or got.any()
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(1, 4000), cell=st.sampled_from([0.02, 0.05, 0.3]),
+       lattice=st.booleans())
+def test_the_compiled_isolation_is_the_sorted_voxels_count(seed: int, n: int, cell: float, lattice: bool) -> None:
+    """Points alone in their 27 voxels, on random clouds (on a lattice: many points on voxel
+    faces and sharing voxels): the candidates numpy finds by counting the points of each voxel
+    (np.unique) and looking up the 27 round each candidate's (searchsorted), no other."""
+    rng = np.random.default_rng(seed)
+    pts = rng.uniform(-1.0, 1.0, (n, 3)) * rng.uniform(0.1, 3.0)
+    if lattice:
+        pts = np.round(pts / cell) * cell
+    cand = rng.choice(n, min(n, 500), replace=False)
+    vox = np.floor(pts / cell).astype(np.int64)
+    vox -= vox.min(axis=0) - 1
+    span = vox.max(axis=0) + 2
+    keys = (vox[:, 0] * span[1] + vox[:, 1]) * span[2] + vox[:, 2]
+    uniq, counts = np.unique(keys, return_counts=True)
+    step = np.array([(a * span[1] + b) * span[2] + c for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)])
+    around = keys[cand][:, None] + step[None, :]
+    at = np.clip(np.searchsorted(uniq, around), 0, len(uniq) - 1)
+    want = np.where(uniq[at] == around, counts[at], 0).sum(axis=1) == 1
+    np.testing.assert_array_equal(_alone(pts, cand, cell), want)
