@@ -76,10 +76,14 @@ def _ball(bound: float) -> tuple[NDArray[np.int64], int]:
 
 
 def warm_kernels(chain: Chain) -> None:
-    """Load the compiled screen, search, cloud building (a one-point cloud's) and link samples
-    now (see IKSolver.warm)."""
+    """Load the compiled screen, search, cloud building (a one-point cloud's), the clearance
+    cloud's screens of floating returns and voxel thinning, and the link samples now (see
+    IKSolver.warm)."""
     _screen()(np.zeros((1, 3)), np.zeros(3), 1.0, np.zeros(3, dtype=np.int64),
               np.zeros(3, dtype=np.int64), np.zeros(1, dtype=bool))
+    _built().in_front_of_median(np.zeros(1), np.zeros(1), np.ones(1), 0.2, 0.1, 1)
+    _built().alone_in_voxels(np.zeros((1, 3)), np.zeros(1, dtype=np.int64), 0.05)
+    _built().first_of_each(np.zeros(1, dtype=np.int64), 1)
     one = np.zeros((1, 3))
     rock = RockCloud(one, np.array([[0.0, 0.0, 1.0]]), 0.1, 0.5)
     rock.nearest(one)
