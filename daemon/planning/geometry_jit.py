@@ -507,7 +507,7 @@ def _clear_ahead(p: F64, d: F64, length: float, origin: F64, side: float, block:
 
 @numba.njit(cache=True, nogil=True)
 def seen_from(occupied: NDArray[np.bool_], origin: F64, cell: float, sensor: F64, targets: F64,
-              short_m: float, step_m: float) -> NDArray[np.bool_]:
+              short_m: float, step_m: float, skip: bool = True) -> NDArray[np.bool_]:
     """For each target point (K, 3): whether the straight line from ``sensor`` to ``short_m``
     before it passes no occupied cell of the grid ``occupied`` (cells of ``cell`` from
     ``origin``; outside the grid is free), looked at every ``step_m`` along it.
@@ -517,10 +517,13 @@ def seen_from(occupied: NDArray[np.bool_], origin: F64, cell: float, sensor: F64
     in empty space: in a block r blocks from the nearest one that holds an occupied cell
     (chessboard distance; coarse blocks of 8³ cells, then fine ones of 2³), the march jumps to
     the far face of the cube of blocks within r − 1 round it. The faces are moved 1e-9 m
-    inwards, so rounding never skips a point the plain march looks at."""
+    inwards, so rounding never skips a point the plain march looks at. ``skip`` False: the plain
+    march (every point of every line; the benchmark's baseline)."""
     nx, ny, nz = occupied.shape
-    fine = empty_blocks(occupied, 1, _FINE_REACH)
-    coarse = empty_blocks(fine == 0, _COARSE_SHIFT, _COARSE_REACH)
+    # skip False: the blocks are never looked at
+    fine = empty_blocks(occupied, 1, _FINE_REACH) if skip else np.zeros((1, 1, 1), dtype=np.uint8)
+    coarse = (empty_blocks(fine == 0, _COARSE_SHIFT, _COARSE_REACH) if skip
+              else np.zeros((1, 1, 1), dtype=np.uint8))
     sides = (2.0 * cell, (2 << _COARSE_SHIFT) * cell)
     box_hi = (origin[0] + nx * cell, origin[1] + ny * cell, origin[2] + nz * cell)
     out = np.ones(targets.shape[0], dtype=np.bool_)
@@ -544,6 +547,8 @@ def seen_from(occupied: NDArray[np.bool_], origin: F64, cell: float, sensor: F64
             else:
                 ta, tb = (lo - sensor[a]) * length / d[a], (hi - sensor[a]) * length / d[a]
                 t0, t1 = max(t0, min(ta, tb)), min(t1, max(ta, tb))
+        if not skip:
+            t0, t1 = 0.0, np.inf
         if t0 > t1:
             continue
         m = max(int(min(t0 / step_m, steps + 1)) - 1, 0)
@@ -560,7 +565,14 @@ def seen_from(occupied: NDArray[np.bool_], origin: F64, cell: float, sensor: F64
                 continue
             # the coarse blocks first, then the fine ones: a jump to the far face of the cube of
             # blocks within r − 1 of this one, which holds no occupied cell
-            block[0], block[1], block[2] = i >> (1 + _COARSE_SHIFT), j >> (1 + _COARSE_SHIFT), h >> (1 + _COARSE_SHIFT)
+            if not skip:
+                if occupied[i, j, h]:
+                    out[k] = False
+                    break
+                m += 1
+                continue
+            big = 1 + _COARSE_SHIFT
+            block[0], block[1], block[2] = i >> big, j >> big, h >> big
             r = int(coarse[block[0], block[1], block[2]])
             side = sides[1]
             if r == 0:

@@ -406,7 +406,7 @@ def test_the_march_that_skips_empty_space_looks_where_the_plain_march_does(
     """Random occupancy (scattered cells and clumps, some empty grids), sensors and targets
     inside and outside the grid (lines that cross it, miss it, start or end beyond it, run
     along an axis or lie in a cell face): the compiled march answers what the plain march of
-    every point answers."""
+    every point answers, skipping empty space or not."""
     rng = np.random.default_rng(seed)
     cell = 0.1
     shape = tuple(rng.integers(3, 40, 3))
@@ -424,8 +424,10 @@ def test_the_march_that_skips_empty_space_looks_where_the_plain_march_does(
         faces = targets[60:90].copy()
         faces[:, 2] = origin[2] + cell * 3  # points on a face between cells
         lines = np.vstack([targets, axis, faces, sensor[None]])
-        got = kernels().seen_from(occupied, origin, cell, sensor, lines, short, step)
-        np.testing.assert_array_equal(got, plain_march(occupied, origin, cell, sensor, lines, short, step))
+        want = plain_march(occupied, origin, cell, sensor, lines, short, step)
+        for skip in (True, False):
+            got = kernels().seen_from(occupied, origin, cell, sensor, lines, short, step, skip)
+            np.testing.assert_array_equal(got, want)
 
 
 @pytest.mark.parametrize("shift", [0, 1, 2])
