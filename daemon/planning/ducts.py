@@ -14,6 +14,8 @@ side is known instead:
 - :func:`duct_cloud`: a duct as clearance-cloud points with normals pointing away from its axis
   (the surface, inner coaxial shells and end caps), so that the planner's nearest-point look-up
   finds every point inside it near a cloud point and behind one.
+- :func:`near_ducts`: which points lie within a distance of a duct's solid (the shadows its
+  solid makes needless there).
 
 Pure functions over numpy arrays; the loops are over bins, clusters and ducts, never points.
 """
@@ -125,13 +127,30 @@ def fit_ducts(points: ArrayLike, frame: TunnelFrame, bin_m: float = 0.5, link_m:
             fits.append(_Section(int(b[idx[0]]), float(np.mean(s[sec.inliers])), sec))
     ducts = [d for run in _runs(fits, join_centre_m, join_radius_m)
              if (d := _duct(run, xy, s)).end - d.start >= min_length_m]
-    explained = np.zeros(len(p), dtype=bool)
+    return ducts, _near(ducts, s, xy, explain_m, 0.0)
+
+
+def near_ducts(points: ArrayLike, ducts: list[Duct], frame: TunnelFrame, distance_m: float
+               ) -> Mask:
+    """Which of ``points`` (N, 3) lie inside a duct's solid grown by ``distance_m`` (radius +
+    ``distance_m``, ``distance_m`` beyond its end stations): e.g. the shadows its solid makes
+    needless near it."""
+    p = np.asarray(points, dtype=float).reshape(-1, 3)
+    if not ducts or len(p) == 0:
+        return np.zeros(len(p), dtype=bool)
+    s, th, r = frame.coords(p)
+    return _near(ducts, s, np.column_stack([r * np.cos(th), r * np.sin(th)]), distance_m, distance_m)
+
+
+def _near(ducts: list[Duct], s: F64, xy: F64, radial_m: float, axial_m: float) -> Mask:
+    """Points at stations ``s`` and section coordinates ``xy`` within ``radial_m`` of a duct's
+    surface or inside it, between its end stations widened by ``axial_m``."""
+    out = np.zeros(len(s), dtype=bool)
     for d in ducts:
-        within = (s >= d.start) & (s <= d.end)
-        off = d.offset_at(s[within])
-        rho = np.hypot(*(xy[within] - off).T)
-        explained[np.flatnonzero(within)[rho <= d.radius + explain_m]] = True
-    return ducts, explained
+        within = np.flatnonzero((s >= d.start - axial_m) & (s <= d.end + axial_m))
+        rho = np.hypot(*(xy[within] - d.offset_at(s[within])).T)
+        out[within[rho <= d.radius + radial_m]] = True
+    return out
 
 
 def duct_cloud(ducts: list[Duct], frame: TunnelFrame, margin_m: float, spacing_m: float = 0.05,

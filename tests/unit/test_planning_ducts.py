@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
 from daemon.perception.centreline import Centreline
-from daemon.planning.ducts import Duct, duct_cloud, fit_ducts
+from daemon.planning.ducts import Duct, duct_cloud, fit_ducts, near_ducts
 from daemon.planning.settings import TrajectoryConfig
 from daemon.planning.surface import PlanningError
 from daemon.planning.trajectory import Obstacles
@@ -143,6 +143,16 @@ def test_duct_cloud_normals_point_away_from_the_axis() -> None:
         cap = at & (normals[:, 0] == sign)
         assert cap.sum() > 300 and rho[cap].min() < 0.05
         assert not (at & (normals[:, 0] == -sign)).any()
+
+
+def test_near_ducts_is_the_solid_grown_by_the_distance_round_and_past_its_ends() -> None:
+    d = Duct(np.array([1.0, 5.0]), np.array([CENTRE, CENTRE]), RADIUS, 1.0, 5.0, 0.01)
+    s = np.array([3.0, 3.0, 3.0, 3.0, 0.75, 0.65, 5.25, 5.35])
+    rho = np.array([0.0, 0.85, 0.95, 2.0, 0.3, 0.3, 0.3, 0.3])
+    pts = np.column_stack([s, CENTRE[0] + rho, np.full(len(s), CENTRE[1])])
+    assert near_ducts(pts, [d], FRAME, 0.3).tolist() == [True, True, False, False, True, False, True,
+                                                          False]
+    assert not near_ducts(pts, [], FRAME, 0.3).any()
 
 
 def test_bad_input_is_a_clear_error_and_empty_input_an_empty_answer() -> None:
