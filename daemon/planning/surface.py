@@ -238,22 +238,27 @@ class TargetSurface:
         the ventilation duct tucked its wrist into the gap between the duct and the wall that
         no ray had seen, and met the duct's far side.) The floor and the face (``bounds``) are
         kept clear of as the lining is."""
-        points, normals = self.points, self.inward_normals()
+        points, normals = [self.points], [self.inward_normals()]
         drop, lone = self._floating(floating_offset_m, floating_cell_m, floating_min_points,
                                     floating_alone_m, floating_offset_m > 0.0)
         if drop.any():
-            points, normals = points[~drop], normals[~drop]
+            keep = np.flatnonzero(~drop)  # np.take: several times faster than a boolean index
+            points, normals = [np.take(points[0], keep, axis=0)], [np.take(normals[0], keep, axis=0)]
         if self.bounds is not None:
-            points, normals = np.vstack([points, self.bounds[0]]), np.vstack([normals, self.bounds[1]])
-        if self.obstacles is None or len(self.obstacles) == 0:
-            return points, normals
-        obs = self.obstacles
-        if lone.size:
-            obs = obs[~lone]
-        if shadow_m > 0.0 and self.sensors is not None and len(obs):
-            obs = np.vstack([obs, _shadows(obs, self.sensors, shadow_m, shadow_step_m)])
-        towards = unit(self.frame.point(self.frame.coords(obs)[0]) - obs)
-        return np.vstack([points, obs]), np.vstack([normals, towards])
+            points.append(self.bounds[0])
+            normals.append(self.bounds[1])
+        if self.obstacles is not None and len(self.obstacles):
+            obs = self.obstacles
+            if lone.size:
+                obs = obs[~lone]
+            if shadow_m > 0.0 and self.sensors is not None and len(obs):
+                obs = np.vstack([obs, _shadows(obs, self.sensors, shadow_m, shadow_step_m)])
+            points.append(obs)
+            normals.append(unit(self.frame.point(self.frame.coords(obs)[0]) - obs))
+        # the parts copied once, into the cloud
+        if len(points) == 1:
+            return points[0], normals[0]
+        return np.concatenate(points), np.concatenate(normals)
 
     def rock(self) -> TargetSurface:
         """The surface without its steel: what is sprayed at its own normal and stand-off."""
