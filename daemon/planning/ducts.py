@@ -17,6 +17,11 @@ side is known instead:
 - :func:`near_ducts`: which points lie within a distance of a duct's solid (the shadows its
   solid makes needless there).
 
+The duct's shadows are not needless everywhere: it also hides the lining behind it, which no
+ray saw. Measured on a sim scan, dropping every shadow of the duct's points let the boom's links
+meet that unseen rock (1–1.4 m from the duct, where the shadows had kept them out); keeping the
+shadows farther than 0.3 m from the solid (:func:`near_ducts`) kept them out.
+
 Pure functions over numpy arrays; the loops are over bins, clusters and ducts, never points.
 """
 
@@ -156,8 +161,8 @@ def _near(ducts: list[Duct], s: F64, xy: F64, radial_m: float, axial_m: float) -
 def duct_cloud(ducts: list[Duct], frame: TunnelFrame, margin_m: float, spacing_m: float = 0.05,
                fill_m: float = 0.1) -> tuple[F64, F64]:
     """The ducts as solids of their radius plus ``margin_m`` (and ``margin_m`` beyond their end
-    stations), as clearance-cloud points (P, 3)
-    and unit normals pointing away from each duct's axis (P, 3): the surface every
+    stations), as clearance-cloud points (P, 3) and unit normals pointing away from each duct's
+    axis (P, 3): the surface every
     ``spacing_m`` round and along, its end caps (normals along the axis, outwards) on the same
     grid, and inside, coaxial shells spaced so that every point of the solid lies within
     ``fill_m`` of a cloud point whose normal puts it behind that point, and within about
