@@ -34,7 +34,8 @@ _SEARCH_CELLS = 3  # cells of the nearest-point search per search bound at most 
 _SEARCH_VOXELS = 2.5  # and a search cell at least this many of the thinning's cells (the IK goal's
 # 10 cm subset: 0.8–1.0 µs at 2–2.5 cells per bound, 1.2 at 3 and at 4)
 _MAX_CELLS = 2_000_000  # at most this many search cells (16 MB of offsets)
-_MAX_BOUND_M = 15.0  # the ball's squared gaps in cells then stay within the dilation's 16 bits
+_MAX_BOUND_M = 18.0  # the ball's squared gaps in cells then stay within the dilation's 16 bits (the
+# IK goal's bound is at most 15 m: 4 × 1.25 × [trajectory] link_clearance_m ≤ 3 m)
 _LEAF = 32  # k-d tree leaf size (the tree is only built for callers that ask for it)
 
 

@@ -111,3 +111,19 @@ def test_a_subset_with_the_same_ball_shares_the_dilation_and_screens_exactly() -
     wider = rock.subset(0.1, 0.8)
     assert wider.near is not rock.near and wider.near.sum() > rock.near.sum()
     np.testing.assert_array_equal(wider.near, RockCloud(sub.points, sub.normals, 0.1, 0.8, rock.grid).near)
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_the_dilation_at_the_largest_bound_stays_within_its_16_bits(axis: int) -> None:
+    """At the largest search bound the ball's sums of squared gaps come nearest the kernel's 16
+    bits: along a line of cells from one occupied cell, exactly those whose gap² is within the
+    limit are marked (a sum that wrapped round would mark cells beyond the ball)."""
+    cost, limit = _ball(clearance._MAX_BOUND_M)
+    shape = np.ones(3, dtype=np.int64)
+    shape[axis] = len(cost) + 40
+    got = dilate_ball(np.zeros((1, 3), dtype=np.int64), shape, cost, limit).ravel()
+    d = np.arange(shape[axis])
+    want = np.zeros(len(d), dtype=bool)
+    want[:len(cost)] = cost <= limit
+    np.testing.assert_array_equal(got, want)
+    assert want.sum() == len(cost) and len(cost) > 150
