@@ -183,6 +183,13 @@ class TrajectoryConfig(StrictModel):
                             "kept clear of too (0: only what was seen)")
     shadow_step_m: float = Field(0.1, gt=0.01, le=1.0, description="points of that space this "
                                  "far apart")
+    unseen_cell_m: float = Field(0.1, ge=0.0, le=1.0, description="lining no ray reached is rock "
+                                 "too: a point in every cell this large with no return within "
+                                 "unseen_gap_m, as near the centreline as the returns round it "
+                                 "allow (0: off)")
+    unseen_gap_m: float = Field(0.2, ge=0.0, le=2.0, description="… a gap between returns this "
+                                "narrow is not filled (a link through it has points behind the "
+                                "returns either side)")
     jet_clearance_m: float = Field(0.15, gt=0.0, le=1.0, description="a re-aimed point's jet keeps "
                                    "this from the cloud from the nozzle to twice this short of "
                                    "its spot")

@@ -28,7 +28,7 @@ from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.ndimage import gaussian_filter
+from scipy.ndimage import gaussian_filter, maximum_filter, minimum_filter
 
 from daemon.kinematics.geometry import unit
 from daemon.perception.profile import binned_quantile
@@ -223,7 +223,8 @@ class TargetSurface:
 
     def clearance_cloud(self, floating_offset_m: float = 0.0, floating_cell_m: float = 0.2,
                         floating_min_points: int = 5, floating_alone_m: float = 0.05,
-                        shadow_m: float = 0.0, shadow_step_m: float = 0.1) -> tuple[F64, F64]:
+                        shadow_m: float = 0.0, shadow_step_m: float = 0.1,
+                        unseen_cell_m: float = 0.0, unseen_gap_m: float = 0.2) -> tuple[F64, F64]:
         """What the boom keeps clear of: the surface with its inward normals (without the
         returns floating in front of it, see :meth:`floating`; ``floating_offset_m`` 0: every
         return), and the obstacles with normals towards the centreline: a link between an
@@ -237,13 +238,29 @@ class TargetSurface:
         (points every ``shadow_step_m``), is an obstacle too. (Without it, a boom re-aimed round
         the ventilation duct tucked its wrist into the gap between the duct and the wall that
         no ray had seen, and met the duct's far side.) The floor and the face (``bounds``) are
-        kept clear of as the lining is."""
+        kept clear of as the lining is.
+
+        The lining no ray reached (behind the duct, far from the sensor) is rock too: with
+        ``unseen_cell_m`` > 0 every cell of that size (along the stations and the lining) with no
+        return within ``unseen_gap_m``, between the lining's first and last stations and above
+        the floor, gets a point as near the centreline as the returns round it allow
+        (:func:`_unseen`). (Without it a link could pass through a gap in the cloud the
+        shadows do not reach: a plan with the duct modelled as a cylinder put links 1.7 m from
+        the duct into rock no ray had seen.)"""
         points, normals = [self.points], [self.inward_normals()]
         drop, lone = self._floating(floating_offset_m, floating_cell_m, floating_min_points,
                                     floating_alone_m, floating_offset_m > 0.0)
+        station, angle, radius = self.station, self.angle, self.radius
         if drop.any():
             keep = np.flatnonzero(~drop)  # np.take: several times faster than a boolean index
             points, normals = [np.take(points[0], keep, axis=0)], [np.take(normals[0], keep, axis=0)]
+            station, angle, radius = np.take(station, keep), np.take(angle, keep), np.take(radius, keep)
+        if unseen_cell_m > 0.0:
+            fill = _unseen(station, angle, radius, self.floor_depth, unseen_cell_m, unseen_gap_m)
+            if len(fill):
+                at = self.frame.point(fill[:, 0], fill[:, 1], fill[:, 2])
+                points.append(at)
+                normals.append(unit(self.frame.point(fill[:, 0]) - at))
         if self.bounds is not None:
             points.append(self.bounds[0])
             normals.append(self.bounds[1])
@@ -276,6 +293,77 @@ class Region:
     @property
     def length(self) -> float:
         return self.end - self.start
+
+
+# the window round an unseen cell grows to at most this many cells a side before the column's
+# profile alone is used
+_UNSEEN_MAX_WINDOW = 65
+# the lowest lining filled is this far over the floor (below, the floor's returns and the wall
+# foot's mix in a column's profile; the floor is a bound of its own)
+_WALL_FOOT_M = 0.5
+# an angle whose profile is nearer the centreline than this share of the median radius is the
+# floor's or the face's, not the lining's
+_WALL_SHARE = 0.7
+# rock bulges at most this far inside the profile (overbreak σ 0.07 m, an arch's flange 0.2 m) …
+_UNSEEN_BULGE_M = 0.3
+# … and unseen rock this much more than the returns round it show
+_UNSEEN_MARGIN_M = 0.05
+
+
+def _unseen(station: F64, angle: F64, radius: F64, floor_depth: float, cell_m: float, gap_m: float) -> F64:
+    """The lining cells with no return within ``gap_m`` (along the stations or the lining; a
+    link through a narrower gap has points behind the returns either side, which the clearance
+    check sees): (E, 3) station, lining angle and radius of a point for each, on a grid of
+    ``cell_m`` along the stations and (at the median radius) the lining, between the returns'
+    first and last stations, on the walls and the crown: at angles whose profile is not much
+    nearer the centreline than the median return (``_WALL_SHARE``), more than ``_WALL_FOOT_M``
+    over the floor (the floor is a bound of its own).
+
+    Its radius is the nearest to the centreline that the returns round it allow: the lining's
+    profile at its angle (the median over the stations of each angle's innermost return per
+    cell) plus the least offset from that profile of any return in the smallest window of cells
+    round it that holds one (3 × 3 cells, doubling up to 65 × 65; beyond, ``_UNSEEN_BULGE_M``
+    inside the profile), returns more than that inside it left out, less ``_UNSEEN_MARGIN_M`` for
+    a bulge the returns round it do not show. So the shape of the section is kept and the rock's
+    bulges round the patch are not missed: an estimate in front of the rock, not behind it."""
+    da = cell_m / float(np.median(radius))
+    s0, a0 = float(station.min()), float(angle.min())
+    ns = int((station.max() - s0) / cell_m) + 1
+    na = int((angle.max() - a0) / da) + 1
+    flat = ((station - s0) / cell_m).astype(np.int64) * na + ((angle - a0) / da).astype(np.int64)
+    innermost = np.full(ns * na, np.inf)
+    np.minimum.at(innermost, flat, radius)
+    inner = innermost.reshape(ns, na)
+    seen = np.isfinite(inner)
+    cols = np.flatnonzero(seen.any(axis=0))
+    # every column in cols holds a return: no all-NaN median
+    profile = np.interp(np.arange(na), cols, np.nanmedian(np.where(seen[:, cols], inner[:, cols], np.nan), axis=0))
+    a = a0 + (np.arange(na) + 0.5) * da
+    # the walls and the crown: over the floor, and not the floor's (or the face's) returns near
+    # the centreline
+    wall = (profile * np.sin(a) + floor_depth > _WALL_FOOT_M) & (profile > _WALL_SHARE * np.median(radius))
+    k = round(gap_m / cell_m)
+    todo = ~maximum_filter(seen, size=2 * k + 1, mode="constant", cval=False) & wall[None, :]
+    if not todo.any():
+        return np.zeros((0, 3))
+    # returns far inside the profile are not rock (the face's rubble, what perception left of an
+    # object): the least offset of rock is looked for among the others
+    offset = inner - profile[None, :]
+    offset = np.where(seen & (offset >= -_UNSEEN_BULGE_M), offset, np.inf)
+    least = np.full(inner.shape, np.inf)
+    out = todo.copy()
+    size = 3
+    while todo.any() and size <= _UNSEEN_MAX_WINDOW:
+        near = minimum_filter(offset, size=size, mode="constant", cval=np.inf)
+        got = todo & np.isfinite(near)
+        least[got] = near[got]
+        todo &= ~got
+        size = 2 * size - 1
+    least[todo] = -_UNSEEN_BULGE_M
+    i, j = np.nonzero(out)
+    r = profile[j] + least[i, j] - _UNSEEN_MARGIN_M
+    above = r * np.sin(a[j]) + floor_depth > _WALL_FOOT_M
+    return np.column_stack([s0 + (i + 0.5) * cell_m, a[j], r])[above]
 
 
 def _shadows(points: F64, sensors: F64, depth_m: float, step_m: float) -> F64:

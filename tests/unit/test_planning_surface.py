@@ -22,6 +22,7 @@ from daemon.planning.surface import (
     build_grid,
     kernels,
 )
+from daemon.planning.trajectory import Obstacles
 from tests.unit.test_planning_scene import world
 
 DOWN = np.array([0.0, 0.0, -1.0])
@@ -501,3 +502,68 @@ def test_the_compiled_isolation_is_the_sorted_voxels_count(seed: int, n: int, ce
     at = np.clip(np.searchsorted(uniq, around), 0, len(uniq) - 1)
     want = np.where(uniq[at] == around, counts[at], 0).sum(axis=1) == 1
     np.testing.assert_array_equal(_alone(pts, cand, cell), want)
+
+
+@pytest.fixture(scope="module")
+def holed(rock: TargetSurface) -> tuple[TargetSurface, np.ndarray]:
+    """The rock with a 1 m × 1.5 m patch no ray reached (as behind the duct), and that patch."""
+    hole = (np.abs(rock.station - 10.0) < 0.5) & (np.abs(rock.angle - 1.2) < 0.75 / 5.6)
+    return rock.select(~hole), hole
+
+
+def test_lining_no_ray_reached_is_filled_in_front_of_the_rock(rock: TargetSurface,
+                                                             holed: tuple[TargetSurface, np.ndarray]) -> None:
+    """A patch of the lining without returns gets clearance points over it (every point of the
+    patch more than 0.3 m in from its edge within 0.1 m of one), none behind the true rock there
+    and none more than the largest bulge and the margin (0.35 m) in front of it; the seen rock,
+    3 cm apart, gets none."""
+    seen, hole = holed
+    assert len(rock.clearance_cloud(unseen_cell_m=0.1, unseen_gap_m=0.2)[0]) == len(rock.points)
+    cloud, normals = seen.clearance_cloud(unseen_cell_m=0.1, unseen_gap_m=0.2)
+    fill, fill_n = cloud[len(seen.points):], normals[len(seen.points):]
+    assert len(fill) > 20
+    s, th, r = rock.frame.coords(fill)
+    a = np.where(th <= -np.pi / 2, th + 2 * np.pi, th)
+    assert np.all(np.abs(s - 10.0) < 0.5) and np.all(np.abs(a - 1.2) < 0.75 / 5.6)
+    # the true rock's radius at each fill point: the nearest hidden return (stations and arc)
+    hid = np.column_stack([rock.station[hole], rock.angle[hole] * 5.6])
+    near = np.argmin(np.linalg.norm(hid[None] - np.column_stack([s, a * 5.6])[:, None], axis=2), axis=1)
+    depth = rock.radius[hole][near] - r  # how far in front of the rock
+    assert depth.min() > 0.0 and depth.max() < 0.35
+    # the patch 0.3 m in from its edge (a gap up to 0.2 m from the seen rock is left: narrower gaps
+    # need no fill)
+    inner = hid[(np.abs(rock.station[hole] - 10.0) < 0.2) & (np.abs(rock.angle[hole] - 1.2) * 5.6 < 0.45)]
+    gap = np.min(np.linalg.norm(inner[:, None] - np.column_stack([s, a * 5.6])[None], axis=2), axis=1)
+    assert gap.max() < 0.1
+    assert np.all(np.einsum("ij,ij->i", fill_n, rock.frame.point(s) - fill) > 0)  # towards the centreline
+
+
+def test_a_link_behind_unseen_rock_is_behind_the_fill(cfg: Config, rock: TargetSurface,
+                                                      holed: tuple[TargetSurface, np.ndarray]) -> None:
+    """A point 0.3 m behind the rock in the middle of the unseen patch: with the fill it lies
+    behind the cloud (a negative gap: the check fails); without, no cloud point is within the
+    search bound and it counts as clear."""
+    seen, _ = holed
+    tc = cfg.spray.trajectory
+    x = rock.frame.point(np.array([10.0]), np.array([1.2]), np.array([float(np.median(rock.radius)) + 0.3]))
+    with_fill = Obstacles(*seen.clearance_cloud(unseen_cell_m=0.1, unseen_gap_m=0.2), tc)
+    without = Obstacles(*seen.clearance_cloud(), tc)
+    assert with_fill._gaps(x)[1][0] < -0.1
+    assert without._gaps(x)[1][0] == without.bound
+
+
+def test_a_sparsely_seen_wall_and_the_floor_get_no_fill(rock: TargetSurface) -> None:
+    """Returns 0.15 m apart (a far wall): narrower gaps than unseen_gap_m, no fill; and a wall
+    foot unseen from the floor up to 1.5 m is filled only from 0.5 m over the floor up."""
+    cell = np.floor(np.column_stack([rock.station, rock.angle * 5.6]) / 0.15).astype(np.int64)
+    _, first = np.unique(cell, axis=0, return_index=True)
+    sparse = rock.select(np.isin(np.arange(len(rock.points)), first))
+    assert len(sparse.clearance_cloud(unseen_cell_m=0.1, unseen_gap_m=0.2)[0]) == len(sparse.points)
+    foot = (np.abs(rock.station - 10.0) < 0.5) & (rock.height < 1.5) & (rock.angle < np.pi / 2)
+    seen = rock.select(~foot)
+    cloud, _ = seen.clearance_cloud(unseen_cell_m=0.1, unseen_gap_m=0.2)
+    fill = cloud[len(seen.points):]
+    s, th, r = rock.frame.coords(fill)
+    h = r * np.sin(th) + rock.floor_depth
+    assert h.min() > 0.5 and h.max() < 1.5 and np.all(np.abs(s - 10.0) < 0.5)
+    assert h.min() < 0.7  # down to the wall foot's limit
