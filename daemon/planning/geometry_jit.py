@@ -3,7 +3,8 @@
 stand-off probe's nearest points and per-line estimate (:class:`daemon.planning.surface.
 LocalSurface`) and the slicing's test of which points far from a middle plane can be left out of
 its nearest pairs (slicing.py); and whether a sensor saw a point past the obstacles (the
-shadows of the clearance cloud, surface.py).
+shadows of the clearance cloud, surface.py), and the innermost return per cell of the lining
+(its unseen cells, surface.py).
 
 Each is one pass over cells or lines doing what the numpy code did in a dozen passes with (S, A,
 3) or (N, k) temporaries, with the same operations in the same order (sums over a line's
@@ -590,9 +591,22 @@ def seen_from(occupied: NDArray[np.bool_], origin: F64, cell: float, sensor: F64
     return out
 
 
+@numba.njit(cache=True, nogil=True)
+def least_per_cell(cell: I64, values: F64, cells: int) -> F64:
+    """The least of ``values`` (K,) in each of ``cells`` cells (their flat indices ``cell``, (K,)),
+    inf where none falls: np.minimum.at without its per-element dispatch."""
+    out = np.full(cells, np.inf)
+    for k in range(cell.shape[0]):
+        c = cell[k]
+        if values[k] < out[c]:
+            out[c] = values[k]
+    return out
+
+
 def warm() -> None:
     """Compile (or load from the cache) every kernel on tiny inputs."""
     rank_along_rows(np.zeros((3, 2)), 3, 1)
+    least_per_cell(np.zeros(1, dtype=np.int64), np.zeros(1), 1)
     grid_geometry(np.ones((3, 3, 2, 3)), np.ones((3, 2, 2)), np.ones((2, 2)), np.ones((2, 2)),
                   np.zeros((2, 2)), np.zeros((2, 2)), 0.1, 0.1)
     local_plane(np.zeros((3, 3)), np.ones((3, 3)), np.array([0.5, 0.25]), 0.1)

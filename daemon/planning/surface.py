@@ -331,9 +331,7 @@ def _unseen(station: F64, angle: F64, radius: F64, floor_depth: float, cell_m: f
     ns = int((station.max() - s0) / cell_m) + 1
     na = int((angle.max() - a0) / da) + 1
     flat = ((station - s0) / cell_m).astype(np.int64) * na + ((angle - a0) / da).astype(np.int64)
-    innermost = np.full(ns * na, np.inf)
-    np.minimum.at(innermost, flat, radius)
-    inner = innermost.reshape(ns, na)
+    inner = kernels().least_per_cell(flat, np.ascontiguousarray(radius, dtype=float), ns * na).reshape(ns, na)
     seen = np.isfinite(inner)
     cols = np.flatnonzero(seen.any(axis=0))
     # every column in cols holds a return: no all-NaN median

@@ -567,3 +567,15 @@ def test_a_sparsely_seen_wall_and_the_floor_get_no_fill(rock: TargetSurface) -> 
     h = r * np.sin(th) + rock.floor_depth
     assert h.min() > 0.5 and h.max() < 1.5 and np.all(np.abs(s - 10.0) < 0.5)
     assert h.min() < 0.7  # down to the wall foot's limit
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(1, 2000), st.integers(1, 50), st.integers(0, 2**31 - 1))
+def test_the_compiled_least_per_cell_is_numpys_minimum_at(n: int, cells: int, seed: int) -> None:
+    """The innermost return per cell: np.minimum.at from inf, exactly."""
+    rng = np.random.default_rng(seed)
+    cell = rng.integers(0, cells, n)
+    values = rng.normal(5.0, 1.0, n)
+    ref = np.full(cells, np.inf)
+    np.minimum.at(ref, cell, values)
+    np.testing.assert_array_equal(kernels().least_per_cell(cell, values, cells), ref)
