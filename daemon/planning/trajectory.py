@@ -172,11 +172,7 @@ class Obstacles:
         k = _kernels()
         sampler = self._sampler(chain)
         pts = np.ascontiguousarray(np.transpose(sampler(q), (1, 0, 2)))  # (N, S, 3), the nozzle tip last
-        n, S = pts.shape[:2]
-        d, idx = self.rock.nearest(pts.reshape(-1, 3))
-        d, idx = d.reshape(n, S), idx.reshape(n, S)
-        _, low, worst = k.sample_gaps(pts, d, idx, self.rock.points, self.rock.normals, self.bound,
-                                      _BEHIND_FROM, _BEHIND_TO, _BEHIND_FADE)
+        d, _, low, worst = self._gaps(pts)
         between, owner, piece = k.piece_points(pts, d, low, self.cfg.link_piece_m,
                                                1.5 * self.cfg.link_clearance_m)
         if len(between):
@@ -184,21 +180,24 @@ class Obstacles:
             k.lower_by_pieces(g, owner, piece, low, worst)  # a piece lies on the segment of the sample it ends at
         return np.minimum(d[:, -1], self.bound), low, sampler.seg[worst]
 
-    def _gaps(self, x: F64) -> tuple[F64, F64]:
-        """Points x (K, 3): the distance d to the cloud (inf beyond the bound) and the signed gap,
-        capped at the bound: −d where the point lies behind its nearest cloud point (its offset
-        from it against that point's inward normal, at least 0.8 d), +d where it does not (at
-        most 0.6 d), and in between, and between 70 % of the search bound and the bound, the gap
-        goes over from one to the other in proportion (obstacles_jit.sample_gaps). (A sign that
+    def _gaps(self, pts: F64) -> tuple[F64, F64, F64, NDArray[np.int64]]:
+        """Points pts (N, S, 3; S per posture): the distance d (N, S) to the cloud (inf beyond
+        the bound) and the signed gap (N, S), capped at the bound: −d where the point lies behind
+        its nearest cloud point (its offset from it against that point's inward normal, at least
+        0.8 d), +d where it does not (at most 0.6 d), and in between, and between 70 % of the
+        search bound and the bound, the gap goes over from one to the other in proportion
+        (obstacles_jit.sample_gaps); and each posture's smallest gap and its point. (A sign that
         flipped at one angle and at the bound made slivers a few millimetres wide where a point
         0.4–0.5 m from the duct counted as behind it; a move looked at posture by posture, 5 cm
         of link travel apart, stepped over them. Gradual, they are as wide as the move is
         long.)"""
-        x = np.ascontiguousarray(x, dtype=float)
-        d, idx = self.rock.nearest(x)
-        gap = _kernels().sample_gaps(x[None], d[None], idx[None], self.rock.points, self.rock.normals,
-                                     self.bound, _BEHIND_FROM, _BEHIND_TO, _BEHIND_FADE)[0]
-        return d, gap[0]
+        pts = np.ascontiguousarray(pts, dtype=float)
+        n, S = pts.shape[:2]
+        d, idx = self.rock.nearest(pts.reshape(-1, 3))
+        d, idx = d.reshape(n, S), idx.reshape(n, S)
+        gap, low, worst = _kernels().sample_gaps(pts, d, idx, self.rock.points, self.rock.normals,
+                                                 self.bound, _BEHIND_FROM, _BEHIND_TO, _BEHIND_FADE)
+        return d, gap, low, worst
 
     def _sampler(self, chain: Chain) -> LinkSampler:
         """The points looked at along ``chain``'s links (``link_sample_m`` apart at most), the same

@@ -62,7 +62,7 @@ def test_the_gap_of_a_point_passing_behind_the_rock_and_out_of_the_bound_has_no_
     arc = 0.3 * np.column_stack([np.sin(angle), np.zeros_like(angle), np.cos(angle)])
     down = np.column_stack([np.zeros(400), np.zeros(400), -0.3 - 0.001 * np.arange(1, 401)])
     x = np.vstack([arc, down])
-    d, gap = obst._gaps(x)
+    d, gap = (a[0] for a in obst._gaps(x[None])[:2])
     step = np.linalg.norm(np.diff(x, axis=0), axis=1)
     assert step.max() < 0.0011
     assert np.max(np.abs(np.diff(gap))) < 12 * 0.0011

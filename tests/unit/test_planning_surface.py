@@ -548,8 +548,8 @@ def test_a_link_behind_unseen_rock_is_behind_the_fill(cfg: Config, rock: TargetS
     x = rock.frame.point(np.array([10.0]), np.array([1.2]), np.array([float(np.median(rock.radius)) + 0.3]))
     with_fill = Obstacles(*seen.clearance_cloud(unseen_cell_m=0.1, unseen_gap_m=0.2), tc)
     without = Obstacles(*seen.clearance_cloud(), tc)
-    assert with_fill._gaps(x)[1][0] < -0.1
-    assert without._gaps(x)[1][0] == without.bound
+    assert with_fill._gaps(x[None])[1][0, 0] < -0.1
+    assert without._gaps(x[None])[1][0, 0] == without.bound
 
 
 def test_a_sparsely_seen_wall_and_the_floor_get_no_fill(rock: TargetSurface) -> None:
