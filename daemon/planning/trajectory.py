@@ -118,10 +118,14 @@ class Obstacles:
         """The obstacles a target surface makes (:meth:`TargetSurface.clearance_cloud`: without
         the returns floating in the air, with the obstacles' unseen far sides and the lining no
         ray reached)."""
-        return cls(*surface.clearance_cloud(cfg.floating_offset_m, cfg.floating_cell_m,
-                                            cfg.floating_min_points, cfg.floating_alone_m,
-                                            cfg.shadow_m, cfg.shadow_step_m, cfg.unseen_cell_m,
-                                            cfg.unseen_gap_m), cfg)
+        return cls(*cls.cloud_of(surface, cfg), cfg)
+
+    @staticmethod
+    def cloud_of(surface: TargetSurface, cfg: TrajectoryConfig) -> tuple[F64, F64]:
+        """The clearance cloud (points, normals) ``surface`` makes with the settings ``cfg``."""
+        return surface.clearance_cloud(cfg.floating_offset_m, cfg.floating_cell_m, cfg.floating_min_points,
+                                       cfg.floating_alone_m, cfg.shadow_m, cfg.shadow_step_m,
+                                       cfg.unseen_cell_m, cfg.unseen_gap_m)
 
     def goal(self, chain: Chain) -> Clearance:
         """The IK's clearance goal for ``chain`` on this cloud (built once: it thins the cloud

@@ -226,8 +226,7 @@ def main() -> None:
 
     t_all, obst = fastest(build, runs)
     floating = (tc.floating_offset_m, tc.floating_cell_m, tc.floating_min_points)
-    t_cloud, cloud = fastest(lambda: surf.clearance_cloud(*floating, tc.floating_alone_m, tc.shadow_m,
-                                                          tc.shadow_step_m), runs)
+    t_cloud, cloud = fastest(lambda: Obstacles.cloud_of(surf, tc), runs)
     rows: list[tuple[str, float, float, str]] = []
 
     t_new, got = fastest(lambda: surf._in_front(*floating), runs)
