@@ -127,6 +127,8 @@ class RockCloud:
         if pts.ndim != 2 or pts.shape[1:] != (3,) or nrm.shape != pts.shape or len(pts) == 0:
             raise ValueError("the rock needs points and normals of the same shape (M, 3), "
                              f"got {pts.shape} and {nrm.shape}")
+        if not (np.isfinite(voxel_m) and voxel_m > 0.0):
+            raise ValueError(f"the rock's voxel must be positive and finite, got {voxel_m}")
         jit = _built()
         status, self.points, self.normals = jit.thin_cloud(np.ascontiguousarray(pts),
                                                            np.ascontiguousarray(nrm), float(voxel_m))
@@ -151,6 +153,8 @@ class RockCloud:
             grid = origin, shape, cells, pad
         self.grid = grid
         self.origin = np.ascontiguousarray(grid[0], dtype=float)
+        if near is not None and near.shape != tuple(int(n) for n in grid[1]):
+            raise ValueError(f"the shared screen's shape {near.shape} is not the grid's {tuple(grid[1])}")
         self.near = jit.dilate_ball(grid[2], grid[1], *ball) if near is None else near
         self._near_flat = self.near.ravel()
         self._strides = np.array([self.near.shape[1] * self.near.shape[2], self.near.shape[2], 1],

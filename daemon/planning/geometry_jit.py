@@ -594,7 +594,8 @@ def seen_from(occupied: NDArray[np.bool_], origin: F64, cell: float, sensor: F64
 @numba.njit(cache=True, nogil=True)
 def least_per_cell(cell: I64, values: F64, cells: int) -> F64:
     """The least of ``values`` (K,) in each of ``cells`` cells (their flat indices ``cell``, (K,)),
-    inf where none falls: np.minimum.at without its per-element dispatch."""
+    inf where none falls: np.minimum.at from inf without its per-element dispatch, for finite
+    values (a NaN is skipped here, where np.minimum.at would keep it)."""
     out = np.full(cells, np.inf)
     for k in range(cell.shape[0]):
         c = cell[k]

@@ -184,12 +184,13 @@ class TrajectoryConfig(StrictModel):
     shadow_step_m: float = Field(0.1, gt=0.01, le=1.0, description="points of that space this "
                                  "far apart")
     unseen_cell_m: float = Field(0.1, ge=0.0, le=1.0, description="lining no ray reached is rock "
-                                 "too: a point in every cell this large with no return within "
-                                 "unseen_gap_m, as near the centreline as the returns round it "
-                                 "allow (0: off)")
-    unseen_gap_m: float = Field(0.2, ge=0.0, le=2.0, description="… a gap between returns this "
-                                "narrow is not filled (a link through it has points behind the "
-                                "returns either side)")
+                                 "too: a point in every cell this large of a patch without returns, "
+                                 "as near the centreline as the returns round it allow (0: off; "
+                                 "else at least 0.02)")
+    unseen_gap_m: float = Field(0.2, ge=0.0, le=2.0, description="… a patch with no cell farther "
+                                "than this from a return (a gap up to about twice this wide) is "
+                                "not filled: a link through it has points behind the returns "
+                                "either side")
     jet_clearance_m: float = Field(0.15, gt=0.0, le=1.0, description="a re-aimed point's jet keeps "
                                    "this from the cloud from the nozzle to twice this short of "
                                    "its spot")
@@ -211,6 +212,13 @@ class TrajectoryConfig(StrictModel):
                              "detours)")
     detour_drops: int = Field(3, ge=0, le=50, description="without a detour, this many points "
                               "after the transit's start may become holes to find a clear move")
+
+    @model_validator(mode="after")
+    def _unseen(self) -> TrajectoryConfig:
+        if 0.0 < self.unseen_cell_m < 0.02:
+            raise ValueError("unseen_cell_m must be 0 (off) or at least 0.02 m (finer cells would "
+                             "cover a tunnel in billions)")
+        return self
 
 
 class MeasureConfig(StrictModel):

@@ -311,9 +311,10 @@ _UNSEEN_MARGIN_M = 0.05
 
 
 def _unseen(station: F64, angle: F64, radius: F64, floor_depth: float, cell_m: float, gap_m: float) -> F64:
-    """The lining cells with no return within ``gap_m`` (along the stations or the lining; a
-    link through a narrower gap has points behind the returns either side, which the clearance
-    check sees): (E, 3) station, lining angle and radius of a point for each, on a grid of
+    """The lining cells without a return in a patch of them wider than twice ``gap_m`` (along
+    the stations and the lining; a link through a narrower gap has points behind the returns
+    either side, which the clearance check sees): (E, 3) station, lining angle and radius of a
+    point for each, on a grid of
     ``cell_m`` along the stations and (at the median radius) the lining, between the returns'
     first and last stations, on the walls and the crown: at angles whose profile is not much
     nearer the centreline than the median return (``_WALL_SHARE``), more than ``_WALL_FOOT_M``
@@ -340,8 +341,12 @@ def _unseen(station: F64, angle: F64, radius: F64, floor_depth: float, cell_m: f
     # the walls and the crown: over the floor, and not the floor's (or the face's) returns near
     # the centreline
     wall = (profile * np.sin(a) + floor_depth > _WALL_FOOT_M) & (profile > _WALL_SHARE * np.median(radius))
+    # a patch's core: no return within the gap; the patch: its core and every unseen cell within
+    # the gap of it (a link behind the rock next to a seen edge has that edge's returns nearest,
+    # seen from aside, not from behind)
     k = round(gap_m / cell_m)
-    todo = ~maximum_filter(seen, size=2 * k + 1, mode="constant", cval=False) & wall[None, :]
+    core = ~maximum_filter(seen, size=2 * k + 1, mode="constant", cval=False)
+    todo = maximum_filter(core, size=2 * k + 1, mode="constant", cval=False) & ~seen & wall[None, :]
     if not todo.any():
         return np.zeros((0, 3))
     # returns far inside the profile are not rock (the face's rubble, what perception left of an

@@ -100,3 +100,11 @@ def test_config_check_cli(cfgdir: Path, capsys: pytest.CaptureFixture[str]) -> N
 def test_nonexistent_directory(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="does not exist"):
         load_config(tmp_path / "nope")
+
+
+def test_an_unseen_cell_too_fine_to_count_is_an_error(cfgdir: Path) -> None:
+    """A lining cell of 0.1 mm would make billions of cells: refused with the file and the key."""
+    _edit(cfgdir / "spray.toml", "unseen_cell_m = 0.1", "unseen_cell_m = 0.0001")
+    with pytest.raises(ConfigError) as exc:
+        load_config(cfgdir)
+    assert "spray.toml" in str(exc.value) and "unseen_cell_m" in str(exc.value)

@@ -579,3 +579,14 @@ def test_the_compiled_least_per_cell_is_numpys_minimum_at(n: int, cells: int, se
     ref = np.full(cells, np.inf)
     np.minimum.at(ref, cell, values)
     np.testing.assert_array_equal(kernels().least_per_cell(cell, values, cells), ref)
+
+
+def test_a_link_behind_unseen_rock_next_to_the_seen_edge_is_behind_the_fill(
+        cfg: Config, rock: TargetSurface, holed: tuple[TargetSurface, np.ndarray]) -> None:
+    """0.2 m into the unseen patch from its edge, within twice the gap of the seen rock, a point
+    0.2 m behind the rock: the patch is filled up to its edge, so the point is behind the fill
+    (a fill of the patch's core alone left it 0.3 m clear)."""
+    seen, _ = holed
+    x = rock.frame.point(np.array([9.7]), np.array([1.2]), np.array([float(np.median(rock.radius)) + 0.2]))
+    obst = Obstacles(*seen.clearance_cloud(unseen_cell_m=0.1, unseen_gap_m=0.2), cfg.spray.trajectory)
+    assert obst._gaps(x[None])[1][0, 0] < -0.1
