@@ -314,11 +314,11 @@ def _unseen(station: F64, angle: F64, radius: F64, floor_depth: float, cell_m: f
     """The lining cells without a return in a patch of them wider than twice ``gap_m`` (along
     the stations and the lining; a link through a narrower gap has points behind the returns
     either side, which the clearance check sees): (E, 3) station, lining angle and radius of a
-    point for each, on a grid of
-    ``cell_m`` along the stations and (at the median radius) the lining, between the returns'
-    first and last stations, on the walls and the crown: at angles whose profile is not much
-    nearer the centreline than the median return (``_WALL_SHARE``), more than ``_WALL_FOOT_M``
-    over the floor (the floor is a bound of its own).
+    point for each, on a grid of ``cell_m`` along the stations and (at the median radius) the
+    lining, between the returns' first and last stations, on the walls and the crown: at angles
+    whose profile is not much nearer the centreline than the median return (``_WALL_SHARE``),
+    more than ``_WALL_FOOT_M`` over the floor (the floor is a bound of its own). None for a
+    lining with no radius to speak of (every return on the centreline).
 
     Its radius is the nearest to the centreline that the returns round it allow: the lining's
     profile at its angle (the median over the stations of each angle's innermost return per
@@ -327,7 +327,10 @@ def _unseen(station: F64, angle: F64, radius: F64, floor_depth: float, cell_m: f
     inside the profile), returns more than that inside it left out, less ``_UNSEEN_MARGIN_M`` for
     a bulge the returns round it do not show. So the shape of the section is kept and the rock's
     bulges round the patch are not missed: an estimate in front of the rock, not behind it."""
-    da = cell_m / float(np.median(radius))
+    typical = float(np.median(radius))
+    if not typical > 0.0:
+        return np.zeros((0, 3))
+    da = cell_m / typical
     s0, a0 = float(station.min()), float(angle.min())
     ns = int((station.max() - s0) / cell_m) + 1
     na = int((angle.max() - a0) / da) + 1
@@ -340,7 +343,7 @@ def _unseen(station: F64, angle: F64, radius: F64, floor_depth: float, cell_m: f
     a = a0 + (np.arange(na) + 0.5) * da
     # the walls and the crown: over the floor, and not the floor's (or the face's) returns near
     # the centreline
-    wall = (profile * np.sin(a) + floor_depth > _WALL_FOOT_M) & (profile > _WALL_SHARE * np.median(radius))
+    wall = (profile * np.sin(a) + floor_depth > _WALL_FOOT_M) & (profile > _WALL_SHARE * typical)
     # a patch's core: no return within the gap; the patch: its core and every unseen cell within
     # the gap of it (a link behind the rock next to a seen edge has that edge's returns nearest,
     # seen from aside, not from behind)
