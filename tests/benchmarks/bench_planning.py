@@ -160,14 +160,16 @@ def hidden_by_obstacles(world: World, plan: Plan, traj: TrajectoryConfig, stando
     (``tilts`` tilts from 0 to the limit at ``azimuths`` azimuths, denser than the planner's
     search) the nozzle at the stand-off is within the nozzle clearance of one, or the straight
     jet from it to the cell crosses one. The jet's own clearance is not asked, so this is at
-    most what a plan must leave bare."""
+    most what a plan must leave bare (up to the aims between the samples)."""
     scene = caster(world, ("duct", "person", "vehicle"))
     cells, normals, _ = plan.grid.cells(plan.mask)
     f32 = np.float32
     near = scene.compute_distance(o3d.core.Tensor.from_numpy(cells.astype(f32))).numpy()
     idx = np.flatnonzero(near < standoff_m + traj.nozzle_clearance_m)
     c, n = cells[idx], normals[idx]
-    a = unit(np.cross(n, np.array([0.0, 0.0, 1.0])))
+    # two directions across each normal (about x where the normal is near vertical, at the crown)
+    up = np.where((np.abs(n[:, 2]) > 0.9)[:, None], np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0]))
+    a = unit(np.cross(n, up))
     b = np.cross(n, a)
     blocked = np.ones(len(idx), dtype=bool)
     for t in np.radians(np.linspace(0.0, tilt_deg, tilts)):
