@@ -304,10 +304,8 @@ _WALL_FOOT_M = 0.5
 # an angle whose profile is nearer the centreline than this share of the median radius is the
 # floor's or the face's, not the lining's
 _WALL_SHARE = 0.7
-# rock bulges at most this far inside the profile (overbreak σ 0.07 m, an arch's flange 0.2 m) …
+# rock bulges at most this far inside the profile (overbreak σ 0.07 m, an arch's flange 0.2 m)
 _UNSEEN_BULGE_M = 0.3
-# … and unseen rock this much more than the returns round it show
-_UNSEEN_MARGIN_M = 0.05
 
 
 def _unseen(station: F64, angle: F64, radius: F64, floor_depth: float, cell_m: float, gap_m: float) -> F64:
@@ -324,9 +322,12 @@ def _unseen(station: F64, angle: F64, radius: F64, floor_depth: float, cell_m: f
     profile at its angle (the median over the stations of each angle's innermost return per
     cell) plus the least offset from that profile of any return in the smallest window of cells
     round it that holds one (3 × 3 cells, doubling up to 65 × 65; beyond, ``_UNSEEN_BULGE_M``
-    inside the profile), returns more than that inside it left out, less ``_UNSEEN_MARGIN_M`` for
-    a bulge the returns round it do not show. So the shape of the section is kept and the rock's
-    bulges round the patch are not missed: an estimate in front of the rock, not behind it."""
+    inside the profile), returns more than that inside it left out. So the shape of the section
+    is kept and the rock's bulges round the patch are not missed. No margin is taken off it: the
+    fill should be the rock's surface, so that a link behind the rock has a fill point as its
+    nearest (with the fill 5 cm in front, a point 0.09 m behind the rock at a patch's edge had the
+    edge's returns nearest, seen from aside, and read 0.16 m clear); a fill a few centimetres
+    behind a bulge the returns round it do not show leaves a link there most of its clearance."""
     typical = float(np.median(radius))
     if not typical > 0.0:
         return np.zeros((0, 3))
@@ -367,7 +368,7 @@ def _unseen(station: F64, angle: F64, radius: F64, floor_depth: float, cell_m: f
         size = 2 * size - 1
     least[todo] = -_UNSEEN_BULGE_M
     i, j = np.nonzero(out)
-    r = profile[j] + least[i, j] - _UNSEEN_MARGIN_M
+    r = profile[j] + least[i, j]
     above = r * np.sin(a[j]) + floor_depth > _WALL_FOOT_M
     return np.column_stack([s0 + (i + 0.5) * cell_m, a[j], r])[above]
 

@@ -514,9 +514,10 @@ def holed(rock: TargetSurface) -> tuple[TargetSurface, np.ndarray]:
 def test_lining_no_ray_reached_is_filled_in_front_of_the_rock(rock: TargetSurface,
                                                              holed: tuple[TargetSurface, np.ndarray]) -> None:
     """A patch of the lining without returns gets clearance points over it (every point of the
-    patch more than 0.3 m in from its edge within 0.1 m of one), none behind the true rock there
-    and none more than the largest bulge and the margin (0.35 m) in front of it; the seen rock,
-    3 cm apart, gets none."""
+    patch more than 0.3 m in from its edge within 0.1 m of one), none more than half the link
+    clearance behind the true rock there (the rough rock bulging between the returns round it)
+    and none more than the largest bulge (0.3 m) in front of it; the seen rock, 3 cm apart, gets
+    none."""
     seen, hole = holed
     assert len(rock.clearance_cloud(unseen_cell_m=0.1, unseen_gap_m=0.2)[0]) == len(rock.points)
     cloud, normals = seen.clearance_cloud(unseen_cell_m=0.1, unseen_gap_m=0.2)
@@ -529,7 +530,7 @@ def test_lining_no_ray_reached_is_filled_in_front_of_the_rock(rock: TargetSurfac
     hid = np.column_stack([rock.station[hole], rock.angle[hole] * 5.6])
     near = np.argmin(np.linalg.norm(hid[None] - np.column_stack([s, a * 5.6])[:, None], axis=2), axis=1)
     depth = rock.radius[hole][near] - r  # how far in front of the rock
-    assert depth.min() > 0.0 and depth.max() < 0.35
+    assert depth.min() > -0.05 and depth.max() < 0.3
     # the patch 0.3 m in from its edge (a gap up to 0.2 m from the seen rock is left: narrower gaps
     # need no fill)
     inner = hid[(np.abs(rock.station[hole] - 10.0) < 0.2) & (np.abs(rock.angle[hole] - 1.2) * 5.6 < 0.45)]
@@ -590,3 +591,18 @@ def test_a_link_behind_unseen_rock_next_to_the_seen_edge_is_behind_the_fill(
     x = rock.frame.point(np.array([9.7]), np.array([1.2]), np.array([float(np.median(rock.radius)) + 0.2]))
     obst = Obstacles(*seen.clearance_cloud(unseen_cell_m=0.1, unseen_gap_m=0.2), cfg.spray.trajectory)
     assert obst._gaps(x[None])[1][0, 0] < -0.1
+
+
+@pytest.mark.parametrize("station", [9.55, 9.6, 9.65, 9.7, 9.8])
+@pytest.mark.parametrize("behind", [0.09, 0.19, 0.29])
+def test_every_point_behind_the_unseen_rock_is_behind_the_fill(
+        cfg: Config, rock: TargetSurface, holed: tuple[TargetSurface, np.ndarray], station: float,
+        behind: float) -> None:
+    """From the patch's edge (9.5 m) inwards, points 0.09–0.29 m behind the true rock read behind
+    the cloud (negative gaps), as they do on the fully seen rock; with the fill 5 cm in front of
+    the rock, 0.1 m in from the edge, 0.09 m behind it read 0.16 m clear."""
+    seen, _ = holed
+    near = (np.abs(rock.station - station) < 0.03) & (np.abs(rock.angle - 1.2) * 5.6 < 0.03)
+    x = rock.frame.point(np.array([station]), np.array([1.2]), np.array([float(rock.radius[near].mean()) + behind]))
+    obst = Obstacles(*seen.clearance_cloud(unseen_cell_m=0.1, unseen_gap_m=0.2), cfg.spray.trajectory)
+    assert obst._gaps(x[None])[1][0, 0] < 0.0
