@@ -107,6 +107,47 @@ def first_of_each(key: NDArray[np.int64], top: int) -> NDArray[np.int64]:
 
 
 @numba.njit(cache=True, nogil=True)
+def voxel_keys(points: F64, voxel: float, margin: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Each point's voxel of ``voxel`` as a linear key (x major) in a box of voxels from the
+    points' lowest to their highest, ``margin`` voxels wider on every side, and the box's span."""
+    n = points.shape[0]
+    vox = np.empty((n, 3), dtype=np.int64)
+    for i in range(n):
+        for a in range(3):
+            vox[i, a] = math.floor(points[i, a] / voxel)
+    lo = vox[0].copy()
+    hi = vox[0].copy()
+    for i in range(n):
+        for a in range(3):
+            lo[a] = min(lo[a], vox[i, a])
+            hi[a] = max(hi[a], vox[i, a])
+    span = hi - lo + 1 + 2 * margin
+    key = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        key[i] = (((vox[i, 0] - lo[0] + margin) * span[1] + vox[i, 1] - lo[1] + margin) * span[2]
+                  + vox[i, 2] - lo[2] + margin)
+    return key, span
+
+
+@numba.njit(cache=True, nogil=True)
+def counting_order(key: NDArray[np.int64], top: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """A stable argsort of keys all in [0, ``top``) by one counting pass, and where each key's
+    run starts in that order (``top`` + 1: the count last)."""
+    n = key.shape[0]
+    start = np.zeros(top + 1, dtype=np.int64)
+    for i in range(n):
+        start[key[i] + 1] += 1
+    for c in range(top):
+        start[c + 1] += start[c]
+    at = start[:-1].copy()
+    order = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        order[at[key[i]]] = i
+        at[key[i]] += 1
+    return order, start
+
+
+@numba.njit(cache=True, nogil=True)
 def thin_cloud(pts: F64, nrm: F64, voxel: float) -> tuple[int, F64, F64]:
     """Points (M, 3) with normals thinned to the first point of each voxel of ``voxel``, the
     voxels in order of their linear key (x major), the normals scaled to unit length; or a
@@ -116,22 +157,10 @@ def thin_cloud(pts: F64, nrm: F64, voxel: float) -> tuple[int, F64, F64]:
         for a in range(3):
             if not (math.isfinite(pts[i, a]) and math.isfinite(nrm[i, a])):
                 return 1, pts[:0], nrm[:0]
-    cell = np.empty((n, 3), dtype=np.int64)
     for i in range(n):
         if math.sqrt(nrm[i, 0] * nrm[i, 0] + nrm[i, 1] * nrm[i, 1] + nrm[i, 2] * nrm[i, 2]) < 1e-12:
             return 2, pts[:0], nrm[:0]
-        for a in range(3):
-            cell[i, a] = math.floor(pts[i, a] / voxel)
-    lo = cell[0].copy()
-    hi = cell[0].copy()
-    for i in range(n):
-        for a in range(3):
-            lo[a] = min(lo[a], cell[i, a])
-            hi[a] = max(hi[a], cell[i, a])
-    span = hi - lo + 1
-    key = np.empty(n, dtype=np.int64)
-    for i in range(n):
-        key[i] = ((cell[i, 0] - lo[0]) * span[1] + cell[i, 1] - lo[1]) * span[2] + cell[i, 2] - lo[2]
+    key, span = voxel_keys(pts, voxel, 0)
     first = first_of_each(key, span[0] * span[1] * span[2])
     out_p = np.empty((first.shape[0], 3))
     out_n = np.empty((first.shape[0], 3))
@@ -153,20 +182,12 @@ def sort_into_cells(points: F64, base: F64, h: float, dims: NDArray[np.int64]
     cell (and the count last), and the points in that order (a counting sort)."""
     n = points.shape[0]
     flat = np.empty(n, dtype=np.int64)
-    start = np.zeros(dims[0] * dims[1] * dims[2] + 1, dtype=np.int64)
     for i in range(n):
         f = 0
         for a in range(3):
             f = f * dims[a] + min(math.floor((points[i, a] - base[a]) / h), dims[a] - 1)
         flat[i] = f
-        start[f + 1] += 1
-    for c in range(start.shape[0] - 1):
-        start[c + 1] += start[c]
-    at = start[:-1].copy()
-    order = np.empty(n, dtype=np.int64)
-    for i in range(n):
-        order[at[flat[i]]] = i
-        at[flat[i]] += 1
+    order, start = counting_order(flat, dims[0] * dims[1] * dims[2])
     ordered = np.empty((n, 3))
     for k in range(n):
         for a in range(3):
@@ -241,21 +262,8 @@ def alone_in_voxels(points: F64, cand: NDArray[np.int64], cell: float) -> NDArra
     ``cell`` nor in the 26 round it: the voxels' keys sorted once (a radix sort), each
     candidate's nine columns of three voxels looked up by bisection."""
     n = points.shape[0]
-    vox = np.empty((n, 3), dtype=np.int64)
-    for i in range(n):
-        for a in range(3):
-            vox[i, a] = math.floor(points[i, a] / cell)
-    lo = vox[0].copy()
-    hi = vox[0].copy()
-    for i in range(n):
-        for a in range(3):
-            lo[a] = min(lo[a], vox[i, a])
-            hi[a] = max(hi[a], vox[i, a])
     # a voxel of margin on every side: a neighbour's key never wraps into another column
-    span = hi - lo + 3
-    key = np.empty(n, dtype=np.int64)
-    for i in range(n):
-        key[i] = ((vox[i, 0] - lo[0] + 1) * span[1] + vox[i, 1] - lo[1] + 1) * span[2] + vox[i, 2] - lo[2] + 1
+    key, span = voxel_keys(points, cell, 1)
     _, keys = radix_order(key, span[0] * span[1] * span[2])
     out = np.empty(cand.shape[0], dtype=np.bool_)
     for c in range(cand.shape[0]):

@@ -17,6 +17,7 @@ import math
 import numba
 import numpy as np
 
+from daemon.kinematics.clearance_jit import counting_order
 from daemon.planning.deposition import kept_share, sigma_at
 from daemon.planning.surface import F64
 
@@ -56,17 +57,7 @@ def lay(aims: F64, pos: F64, dirs: F64, vol: F64, cells: F64, normals: F64, par:
         for a in range(3):
             b = b * dims[a] + min(int((aims[i, a] - lo[a]) / side), dims[a] - 1)
         key[i] = b
-    nb = dims[0] * dims[1] * dims[2]
-    start = np.zeros(nb + 1, dtype=np.int64)
-    for i in range(K):
-        start[key[i] + 1] += 1
-    for b in range(nb):
-        start[b + 1] += start[b]
-    fill = start[:-1].copy()
-    order = np.empty(K, dtype=np.int64)
-    for i in range(K):
-        order[fill[key[i]]] = i
-        fill[key[i]] += 1
+    order, start = counting_order(key, dims[0] * dims[1] * dims[2])
     r2 = radius * radius
     cut2 = par[P_CUT] * par[P_CUT]
     norm = 2.0 * math.pi * par[P_KEPT]

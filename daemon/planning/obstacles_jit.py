@@ -61,6 +61,20 @@ def sample_gaps(pts: F64, d: F64, idx: I64, rock_pts: F64, rock_nrm: F64, bound:
     return gap, low, worst
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _pieces(pts: F64, d: F64, low: F64, n: int, s: int, step: float, near_m: float) -> int:
+    """Into how many pieces the link between samples s and s + 1 of posture n is looked at (see
+    :func:`piece_points`); 1: not looked at between its ends."""
+    dx = pts[n, s + 1, 0] - pts[n, s, 0]
+    dy = pts[n, s + 1, 1] - pts[n, s, 1]
+    dz = pts[n, s + 1, 2] - pts[n, s, 2]
+    ell = math.sqrt(dx * dx + dy * dy + dz * dz)
+    end = min(d[n, s], d[n, s + 1])
+    if ell > step and end < near_m + 0.5 * ell and end - 0.5 * ell < low[n]:
+        return math.ceil(ell / step)
+    return 1
+
+
 @numba.njit(cache=True, nogil=True)
 def piece_points(pts: F64, d: F64, low: F64, step: float, near_m: float) -> tuple[F64, I64, I64]:
     """The points looked at between consecutive samples pts (N, S, 3) (distances d, (N, S)): on
@@ -72,34 +86,21 @@ def piece_points(pts: F64, d: F64, low: F64, step: float, near_m: float) -> tupl
     count = 0
     for n in range(N):
         for s in range(S - 1):
-            dx = pts[n, s + 1, 0] - pts[n, s, 0]
-            dy = pts[n, s + 1, 1] - pts[n, s, 1]
-            dz = pts[n, s + 1, 2] - pts[n, s, 2]
-            ell = math.sqrt(dx * dx + dy * dy + dz * dz)
-            end = min(d[n, s], d[n, s + 1])
-            if ell > step and end < near_m + 0.5 * ell and end - 0.5 * ell < low[n]:
-                count += math.ceil(ell / step) - 1
+            count += _pieces(pts, d, low, n, s, step, near_m) - 1
     out = np.empty((count, 3))
     owner = np.empty(count, dtype=np.int64)
     piece = np.empty(count, dtype=np.int64)
     m = 0
     for n in range(N):
         for s in range(S - 1):
-            dx = pts[n, s + 1, 0] - pts[n, s, 0]
-            dy = pts[n, s + 1, 1] - pts[n, s, 1]
-            dz = pts[n, s + 1, 2] - pts[n, s, 2]
-            ell = math.sqrt(dx * dx + dy * dy + dz * dz)
-            end = min(d[n, s], d[n, s + 1])
-            if ell > step and end < near_m + 0.5 * ell and end - 0.5 * ell < low[n]:
-                k_all = math.ceil(ell / step)
-                for k in range(1, k_all):
-                    f = k / k_all
-                    out[m, 0] = pts[n, s, 0] + f * dx
-                    out[m, 1] = pts[n, s, 1] + f * dy
-                    out[m, 2] = pts[n, s, 2] + f * dz
-                    owner[m] = n
-                    piece[m] = s
-                    m += 1
+            k_all = _pieces(pts, d, low, n, s, step, near_m)
+            for k in range(1, k_all):
+                f = k / k_all
+                for a in range(3):
+                    out[m, a] = pts[n, s, a] + f * (pts[n, s + 1, a] - pts[n, s, a])
+                owner[m] = n
+                piece[m] = s
+                m += 1
     return out, owner, piece
 
 
